@@ -1,0 +1,4 @@
+"""The Overcooked simulator: layouts, packed batched state, 2019 dynamics, encoding, rendering.
+
+Pure code: nothing here imports Ray, MLflow or Hydra.
+"""
