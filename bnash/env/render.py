@@ -241,7 +241,7 @@ def _draw_player(draw: ImageDraw.ImageDraw, x0: int, y0: int, t: int, index: int
         _draw_object(draw, held, cx, cy, t * 0.17)
     # The index goes in a corner the round body leaves free; the colour says it too.
     font_px = max(6, round(t * 0.3))
-    draw.text((x0 + 1, y0), str(index), fill=PLAYER_RGB[index], font=_font(font_px), stroke_width=0)
+    draw.text((x0 + 1, y0), str(index), fill=PLAYER_RGB[index], font=_font(font_px))
 
 
 def rgb_frame(
@@ -395,8 +395,9 @@ def episode_gif(
         ValueError: for an empty episode, states on another layout, or ``scores`` of another length.
     """
     lay = load_layout(layout) if isinstance(layout, str) else layout
-    if isinstance(states, np.ndarray) and states.shape[-1] != StateSpec.of(lay).size:
-        raise ValueError(f"packed rows for layout {lay.name!r} have {StateSpec.of(lay).size} columns, got {states.shape}")
+    size = StateSpec.of(lay).size
+    if isinstance(states, np.ndarray) and states.shape[-1] != size:
+        raise ValueError(f"packed rows for layout {lay.name!r} have {size} columns, got shape {states.shape}")
     seq = _episode_states(lay, states, game)
     if not seq:
         raise ValueError("episode_gif needs at least one state, got none")
