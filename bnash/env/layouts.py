@@ -201,14 +201,20 @@ def known_layouts() -> list[str]:
     return shipped + sorted(LAYOUT_ALIASES)
 
 
-@lru_cache(maxsize=64)
 def load_layout(name_or_path: str) -> Layout:
     """Load a shipped layout by name (2019 aliases accepted) or a user's layout file by path.
+
+    Shipped layouts are parsed once and shared.
 
     Raises:
         LayoutError: for an unknown name (listing the known ones) or a malformed grid.
     """
-    canonical = LAYOUT_ALIASES.get(name_or_path, name_or_path)
+    return _load_layout(LAYOUT_ALIASES.get(name_or_path, name_or_path))
+
+
+@lru_cache(maxsize=64)
+def _load_layout(canonical: str) -> Layout:
+    name_or_path = canonical
     shipped = resources.files("bnash.env.layout_files").joinpath(f"{canonical}.layout")
     if shipped.is_file():
         return parse_grid(shipped.read_text(), name=canonical)

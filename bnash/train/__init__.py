@@ -1,0 +1,1 @@
+"""Training with Ray RLlib and torch: the only package besides tracking that imports Ray."""
