@@ -45,6 +45,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.utils import seeding
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
+from ray.rllib.utils.typing import MultiAgentDict
 
 from bnash.env import constants as C
 from bnash.env.dynamics import InvalidActionError, kernel_args, step_inplace
@@ -132,7 +133,8 @@ def _is_int(value: Any) -> bool:
 
 
 def _check_shaping_factor(value: Any, what: str) -> float:
-    if not isinstance(value, numbers.Real) or isinstance(value, bool | np.bool_) or not math.isfinite(value) or value < 0:
+    is_number = isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
+    if not is_number or not math.isfinite(value) or value < 0:
         raise ValueError(f"{what} must be a finite number >= 0, got {value!r}")
     return float(value)
 
@@ -184,8 +186,8 @@ class OvercookedMultiAgentEnv(MultiAgentEnv):
         self.observation_spaces = {aid: obs_space for aid in AGENT_IDS}
         self.action_spaces = {aid: gym.spaces.Discrete(C.NUM_ACTIONS) for aid in AGENT_IDS}
         # The old API stack's joint spaces; the new stack reads the per-agent dicts above.
-        self.observation_space = gym.spaces.Dict(self.observation_spaces)
-        self.action_space = gym.spaces.Dict(self.action_spaces)
+        self.observation_space = gym.spaces.Dict({aid: obs_space for aid in AGENT_IDS})
+        self.action_space = gym.spaces.Dict({aid: gym.spaces.Discrete(C.NUM_ACTIONS) for aid in AGENT_IDS})
 
         # The game, stepped in place: these buffers are reused on every step.
         self._state = start_state(self.layout)
@@ -202,9 +204,10 @@ class OvercookedMultiAgentEnv(MultiAgentEnv):
 
     # --- gymnasium / RLlib API ---
 
-    def reset(
+    # gymnasium's single-agent reset()/step() signatures differ from MultiAgentEnv's, which RLlib uses.
+    def reset(  # type: ignore[override]
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+    ) -> tuple[MultiAgentDict, MultiAgentDict]:
         """Start a new episode at the layout's start state and draw the seats.
 
         Returns:
@@ -215,9 +218,12 @@ class OvercookedMultiAgentEnv(MultiAgentEnv):
         swap = self.settings.shuffle_positions and self.np_random.random() < 0.5
         self.seat_of_agent = _SWAPPED_SEATS if swap else _IDENTITY_SEATS
         self._needs_reset = False
-        return self.observe(), {aid: {"seat": seat} for aid, seat in zip(AGENT_IDS, self.seat_of_agent, strict=True)}
+        infos: MultiAgentDict = {aid: {"seat": seat} for aid, seat in zip(AGENT_IDS, self.seat_of_agent, strict=True)}
+        return self.observe(), infos
 
-    def step(self, action_dict: Mapping[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+    def step(  # type: ignore[override]
+        self, action_dict: MultiAgentDict
+    ) -> tuple[MultiAgentDict, MultiAgentDict, MultiAgentDict, MultiAgentDict, MultiAgentDict]:
         """Advance the game by one joint action ``{"agent_0": a0, "agent_1": a1}``, each in 0..5.
 
         Returns:
@@ -234,7 +240,8 @@ class OvercookedMultiAgentEnv(MultiAgentEnv):
         for agent, seat in zip(AGENT_IDS, self.seat_of_agent, strict=True):
             actions[0, seat] = _action_index(action_dict, agent)
         if len(action_dict) != len(AGENT_IDS):
-            raise InvalidActionError(f"unknown agent(s) {sorted(set(action_dict) - set(AGENT_IDS))}; agents: {AGENT_IDS}")
+            unknown = sorted(str(k) for k in action_dict if k not in AGENT_IDS)
+            raise InvalidActionError(f"unknown agent(s) {unknown}; agents: {AGENT_IDS}")
         bad = step_inplace(self._data, actions, *self._kernel_args, self._sparse, self._shaped)
         if bad >= 0:  # unreachable after _action_index; the kernel's own guard, kept loud
             raise InvalidActionError(f"actions {actions[0].tolist()} (by seat) are outside 0..{C.NUM_ACTIONS - 1}")
@@ -242,21 +249,21 @@ class OvercookedMultiAgentEnv(MultiAgentEnv):
         sparse, shaped = self._sparse[0], self._shaped[0]
         team_sparse = float(sparse[0] + sparse[1])
         factor = self.shaping_factor
-        rewards: dict[str, float] = {}
-        infos: dict[str, dict[str, Any]] = {}
+        rewards: MultiAgentDict = {}
+        infos: MultiAgentDict = {}
         for agent, seat in zip(AGENT_IDS, self.seat_of_agent, strict=True):
             own_shaped = float(shaped[seat])
             rewards[agent] = team_sparse + factor * own_shaped
             infos[agent] = {"seat": seat, "sparse_reward": team_sparse, "shaped_reward": own_shaped}
         truncated = bool(self._data[0, TIMESTEP] >= self.horizon_steps)
         self._needs_reset = truncated
-        terminateds = {"agent_0": False, "agent_1": False, "__all__": False}
-        truncateds = {"agent_0": truncated, "agent_1": truncated, "__all__": truncated}
+        terminateds: MultiAgentDict = {"agent_0": False, "agent_1": False, "__all__": False}
+        truncateds: MultiAgentDict = {"agent_0": truncated, "agent_1": truncated, "__all__": truncated}
         return self.observe(), rewards, terminateds, truncateds, infos
 
     # --- bnash API ---
 
-    def observe(self) -> dict[str, np.ndarray]:
+    def observe(self) -> MultiAgentDict:
         """Each agent's ego-centric observation of the current state, in a fresh array.
 
         Fresh because RLlib's episodes keep references to the arrays they are handed.
@@ -275,7 +282,7 @@ class OvercookedMultiAgentEnv(MultiAgentEnv):
         """A copy of the current game, as a one-game batch in seat order."""
         return self._state.copy()
 
-    def set_state(self, state: BatchState, seat_of_agent: tuple[int, int] | None = None) -> dict[str, np.ndarray]:
+    def set_state(self, state: BatchState, seat_of_agent: tuple[int, int] | None = None) -> MultiAgentDict:
         """Continue the episode from ``state`` (one game of this layout, players in seat order).
 
         Args:
@@ -301,7 +308,7 @@ class OvercookedMultiAgentEnv(MultiAgentEnv):
         return int(np.random.SeedSequence([int(seed), *self._seed_stream]).generate_state(1)[0])
 
 
-def _action_index(action_dict: Mapping[str, Any], agent: str) -> int:
+def _action_index(action_dict: MultiAgentDict, agent: str) -> int:
     try:
         action = action_dict[agent]
     except KeyError:

@@ -270,12 +270,16 @@ def test_ppo_trains_one_iteration_and_anneals_shaping() -> None:
         assert result[ENV_RUNNER_RESULTS][NUM_ENV_STEPS_SAMPLED_LIFETIME] >= 400
 
         group = algo.env_runner_group
-        assert group.foreach_env_runner(lambda runner: [e.shaping_factor for e in envs_of_runner(runner)]) == [[], [1.0]]
+
+        def factors() -> list[list[float]]:
+            return group.foreach_env_runner(lambda runner: [e.shaping_factor for e in envs_of_runner(runner)])
+
+        assert factors() == [[], [1.0]]
         # The local runner builds no env when remote runners exist; the remote one holds it.
         set_factors = group.foreach_env_runner(functools.partial(set_shaping_factor_on_runner, value=0.25))
         assert set_factors == [[], [0.25]]
         algo.train()  # the factor survives sampling, and training still runs
-        assert group.foreach_env_runner(lambda runner: [e.shaping_factor for e in envs_of_runner(runner)]) == [[], [0.25]]
+        assert factors() == [[], [0.25]]
     finally:
         if algo is not None:
             algo.stop()
