@@ -284,6 +284,6 @@ def _as_actions(actions: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
             arr = arr.astype(np.int64)
         else:
             raise InvalidActionError(f"actions must be integers 0..{C.NUM_ACTIONS - 1}, got dtype {arr.dtype}")
-    if arr.ndim != len(shape) or any(want not in (-1, got) for want, got in zip(shape, arr.shape)):
+    if arr.ndim != len(shape) or any(want not in (-1, got) for want, got in zip(shape, arr.shape, strict=True)):
         raise InvalidActionError(f"actions must have shape {shape} (-1: any), got {arr.shape}")
     return np.ascontiguousarray(arr, dtype=np.int64)

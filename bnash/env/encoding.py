@@ -281,7 +281,8 @@ class Encoder:
         self.num_features = num_features(layout)
         self._terrain_planes = _terrain_planes(layout)
         kinds = {C.ONION_DISPENSER: 0, C.DISH_DISPENSER: 1, C.SERVING: 2}
-        fixed = [(cell, kinds[int(layout.terrain[cell])]) for cell in range(layout.num_cells) if int(layout.terrain[cell]) in kinds]
+        terrain = [int(t) for t in layout.terrain]
+        fixed = [(cell, kinds[t]) for cell, t in enumerate(terrain) if t in kinds]
         self._fixed_cells = np.array([c for c, _ in fixed], dtype=np.int32)
         self._fixed_kind = np.array([k for _, k in fixed], dtype=np.int32)
 

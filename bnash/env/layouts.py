@@ -197,7 +197,8 @@ def parse_grid(grid: str | list[str] | tuple[str, ...], name: str = "custom") ->
 
 def known_layouts() -> list[str]:
     """Names :func:`load_layout` accepts besides file paths: shipped layouts and 2019 aliases."""
-    shipped = sorted(p.name[: -len(".layout")] for p in resources.files("bnash.env.layout_files").iterdir() if p.name.endswith(".layout"))
+    files = resources.files("bnash.env.layout_files").iterdir()
+    shipped = sorted(p.name[: -len(".layout")] for p in files if p.name.endswith(".layout"))
     return shipped + sorted(LAYOUT_ALIASES)
 
 

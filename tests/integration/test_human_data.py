@@ -75,7 +75,7 @@ def test_corrupt_cache_file_gives_a_clear_error(human_data_dir: Path, tmp_path: 
     copy = tmp_path / "data"
     shutil.copytree(human_data_dir, copy)
     (cache_dir(copy) / "cramped_room" / "test.npz").write_bytes(b"not a numpy file")
-    with pytest.raises(HumanDataError, match="corrupt human-data file .*test.npz"):
+    with pytest.raises(HumanDataError, match=r"corrupt human-data file .*test\.npz"):
         load_trials(copy, "cramped_room", "test")
 
 

@@ -9,7 +9,6 @@ from bnash.env import constants as C
 from bnash.env.layouts import STUDY_LAYOUTS, LayoutError, known_layouts, load_layout, parse_grid
 
 
-
 def test_cramped_room_parses_as_in_the_2019_study() -> None:
     lay = load_layout("cramped_room")
     assert (lay.width, lay.height) == (5, 4)

@@ -1,0 +1,214 @@
+"""Normal-form (bimatrix) games between the robot and the human, and their Nash equilibria.
+
+At each step the Bayes-Nash agent builds a k_r x k_h game: row i is the robot's i-th candidate
+policy, column j the human's j-th candidate policy (under the believed type), and ``A[i, j]`` and
+``B[i, j]`` are the estimated returns to the robot and to the human. It then plays a Pareto-optimal
+pure Nash equilibrium, chosen uniformly at random among them; with no pure equilibrium (fewer than
+0.1% of steps in the paper) the caller falls back to a random trajectory.
+
+Everything here is a pure function on arrays, as in Nashpy; ``select_equilibrium`` is the one
+entry point the agent needs. ``mixed_nash_equilibria`` is an optional support-enumeration solver
+for small games (see its docstring for what it misses in degenerate games).
+"""
+
+# The payoff matrices keep the upper-case names A and B of the game-theory literature and Nashpy.
+# ruff: noqa: N803
+
+from __future__ import annotations
+
+from itertools import combinations
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+# A support system whose condition number exceeds this is treated as singular: its solution, if
+# any, is not unique (a degenerate game), and numpy would return rounding noise instead.
+_MAX_CONDITION = 1e12
+
+
+class EquilibriumChoice(NamedTuple):
+    """The equilibrium the agent plays at one step.
+
+    Attributes:
+        robot_index: row i of the chosen pure equilibrium, or None on fallback.
+        human_index: column j of the chosen pure equilibrium, or None on fallback.
+        num_equilibria: number of pure Nash equilibria of the game.
+        num_pareto: how many of them are Pareto-optimal among the equilibria.
+        fallback: True when the game has no pure equilibrium; the caller then plays a random
+            trajectory.
+    """
+
+    robot_index: int | None
+    human_index: int | None
+    num_equilibria: int
+    num_pareto: int
+    fallback: bool
+
+
+class MixedEquilibrium(NamedTuple):
+    """A mixed-strategy Nash equilibrium: ``(k_r,)`` robot and ``(k_h,)`` human distributions."""
+
+    robot: FloatArray
+    human: FloatArray
+
+
+def _as_payoffs(A: ArrayLike, B: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Validate a bimatrix game: both 2-D, equal shapes, at least 1 x 1, finite."""
+    a = np.asarray(A, dtype=np.float64)
+    b = np.asarray(B, dtype=np.float64)
+    for name, m in (("A", a), ("B", b)):
+        if m.ndim != 2:
+            raise ValueError(f"{name} must be a 2-D payoff matrix, got shape {m.shape}")
+        if min(m.shape) < 1:
+            raise ValueError(f"{name} must be at least 1 x 1, got shape {m.shape}")
+        if not np.all(np.isfinite(m)):
+            raise ValueError(f"{name} must be finite, got {m.tolist()}")
+    if a.shape != b.shape:
+        raise ValueError(f"A and B must have the same shape, got {a.shape} and {b.shape}")
+    return a, b
+
+
+def pure_nash_equilibria(A: ArrayLike, B: ArrayLike) -> IntArray:
+    """All pure Nash equilibria of the bimatrix game (A, B).
+
+    Cell (i, j) is an equilibrium when neither player gains by deviating alone:
+    ``A[i, j] >= A[:, j].max()`` (row i is a best response to column j) and
+    ``B[i, j] >= B[i, :].max()`` (column j is a best response to row i). The inequalities are weak,
+    so ties count, and comparisons are exact (no tolerance).
+
+    Args:
+        A: ``(k_r, k_h)`` payoffs of the row player (the robot).
+        B: ``(k_r, k_h)`` payoffs of the column player (the human).
+
+    Returns:
+        ``(n, 2)`` int64 array of (i, j), sorted row-major; n may be 0.
+    """
+    a, b = _as_payoffs(A, B)
+    row_best = a >= a.max(axis=0, keepdims=True)
+    col_best = b >= b.max(axis=1, keepdims=True)
+    return np.argwhere(row_best & col_best).astype(np.int64).reshape(-1, 2)
+
+
+def pareto_optimal(A: ArrayLike, B: ArrayLike, equilibria: ArrayLike) -> IntArray:
+    """The equilibria that no other equilibrium Pareto-dominates.
+
+    Dominance is checked *among the given equilibria*, not over all cells, as the paper keeps the
+    Pareto-optimal equilibria: (i, j) is dominated when some listed (k, l) has
+    ``A[k, l] >= A[i, j]`` and ``B[k, l] >= B[i, j]``, with at least one strict. Equilibria with
+    equal payoff pairs do not dominate each other, so all of them are kept.
+
+    Args:
+        A, B: ``(k_r, k_h)`` payoff matrices.
+        equilibria: ``(n, 2)`` cells (i, j), e.g. from ``pure_nash_equilibria``.
+
+    Returns:
+        ``(m, 2)`` int64 subset of ``equilibria``, in their given order; m >= 1 when n >= 1.
+    """
+    a, b = _as_payoffs(A, B)
+    eq = np.asarray(equilibria)
+    if eq.size == 0:  # an empty list has no dtype or shape to check
+        eq = eq.astype(np.int64).reshape(0, 2)
+    if eq.ndim != 2 or eq.shape[1] != 2 or not np.issubdtype(eq.dtype, np.integer):
+        raise ValueError(f"equilibria must be an (n, 2) integer array, got shape {eq.shape} dtype {eq.dtype}")
+    eq = eq.astype(np.int64)
+    if eq.size and (eq.min() < 0 or np.any(eq.max(axis=0) >= np.array(a.shape))):
+        raise ValueError(f"equilibria must index into a game of shape {a.shape}, got {eq.tolist()}")
+    pa = a[eq[:, 0], eq[:, 1]]
+    pb = b[eq[:, 0], eq[:, 1]]
+    # weakly[k, l]: equilibrium l is at least as good as k for both players.
+    weakly = (pa[None, :] >= pa[:, None]) & (pb[None, :] >= pb[:, None])
+    strictly = (pa[None, :] > pa[:, None]) | (pb[None, :] > pb[:, None])
+    dominated = np.any(weakly & strictly, axis=1)
+    return eq[~dominated]
+
+
+def select_equilibrium(A: ArrayLike, B: ArrayLike, rng: np.random.Generator) -> EquilibriumChoice:
+    """Pick a Pareto-optimal pure Nash equilibrium uniformly at random.
+
+    Args:
+        A, B: ``(k_r, k_h)`` payoffs of the robot and the human.
+        rng: the source of the uniform draw.
+
+    Returns:
+        The chosen cell with the counts behind it, or ``fallback=True`` and indices None when the
+        game has no pure equilibrium.
+    """
+    equilibria = pure_nash_equilibria(A, B)
+    if len(equilibria) == 0:
+        return EquilibriumChoice(None, None, 0, 0, True)
+    pareto = pareto_optimal(A, B, equilibria)
+    i, j = pareto[int(rng.integers(len(pareto)))]
+    return EquilibriumChoice(int(i), int(j), len(equilibria), len(pareto), False)
+
+
+def _indifferent_mix(matrix: FloatArray) -> FloatArray | None:
+    """The distribution z over the columns of a square matrix M that makes every row of M equal.
+
+    Solves ``M z = v 1, sum z = 1`` for (z, v) as one ``(s + 1)``-square system. Returns None when
+    the system is (numerically) singular, i.e. the indifference point is not unique.
+    """
+    s = matrix.shape[0]
+    system = np.zeros((s + 1, s + 1))
+    system[:s, :s] = matrix
+    system[:s, s] = -1.0
+    system[s, :s] = 1.0
+    if np.linalg.cond(system) > _MAX_CONDITION:
+        return None
+    rhs = np.zeros(s + 1)
+    rhs[s] = 1.0
+    return np.linalg.solve(system, rhs)[:s]
+
+
+def mixed_nash_equilibria(A: ArrayLike, B: ArrayLike, tol: float = 1e-9) -> list[MixedEquilibrium]:
+    """Nash equilibria in mixed strategies by support enumeration (Nisan et al. 2007,
+    "Algorithmic Game Theory", §3.3; the algorithm of Nashpy's ``support_enumeration``).
+
+    For every pair of supports I (rows) and J (columns) of equal size s, solve the indifference
+    equations: the human's mix y on J makes every robot row in I earn the same, and the robot's
+    mix x on I makes every human column in J earn the same. Keep (x, y) when both are strictly
+    positive exactly on their supports and no action outside them does better (each is a best
+    response to the other, checked with tolerance ``tol`` times the payoff scale).
+
+    Every returned profile is verified to be an equilibrium, and every pure equilibrium is found
+    (its 1 x 1 system is never singular). In a non-degenerate game this finds all equilibria.
+
+    Limitation: in a *degenerate* game (common when payoffs are a few tied reward values) an
+    equilibrium may have supports of unequal sizes, or lie in a continuum of equilibria whose
+    support systems are singular; those are skipped, so the list can be incomplete. The search is
+    exponential, ``sum_s C(k_r, s) C(k_h, s)`` linear solves (923 for 6 x 6): for small games only.
+
+    Args:
+        A, B: ``(k_r, k_h)`` payoffs of the robot and the human.
+        tol: tolerance on probabilities and (relative) on best-response gaps.
+
+    Returns:
+        The equilibria found, ordered by support size then lexicographically by support; robot
+        ``(k_r,)`` and human ``(k_h,)`` probability vectors.
+    """
+    a, b = _as_payoffs(A, B)
+    k_r, k_h = a.shape
+    slack = tol * max(1.0, float(np.abs(a).max()), float(np.abs(b).max()))
+    found: list[MixedEquilibrium] = []
+    for size in range(1, min(k_r, k_h) + 1):
+        for rows in combinations(range(k_r), size):
+            for cols in combinations(range(k_h), size):
+                idx = np.ix_(rows, cols)
+                y_s = _indifferent_mix(a[idx])  # human mix that leaves the robot indifferent on I
+                x_s = _indifferent_mix(b[idx].T)  # robot mix that leaves the human indifferent on J
+                if x_s is None or y_s is None or x_s.min() <= tol or y_s.min() <= tol:
+                    continue
+                x = np.zeros(k_r)
+                y = np.zeros(k_h)
+                x[list(rows)] = x_s / x_s.sum()
+                y[list(cols)] = y_s / y_s.sum()
+                robot_payoffs = a @ y  # (k_r,) each robot row against the human's mix
+                human_payoffs = x @ b  # (k_h,) each human column against the robot's mix
+                robot_ok = robot_payoffs.max() <= x @ robot_payoffs + slack
+                human_ok = human_payoffs.max() <= human_payoffs @ y + slack
+                if robot_ok and human_ok:
+                    found.append(MixedEquilibrium(x, y))
+    return found

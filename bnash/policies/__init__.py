@@ -1,0 +1,1 @@
+"""Policies behind one interface: exported networks, the noop partner, simple baselines."""

@@ -1,0 +1,159 @@
+"""Exported policies: one small, self-contained file that loads without Ray or RLlib.
+
+A policy file (``.pt``) is a dict of plain values and tensors, read with
+``torch.load(weights_only=True)`` so no code is unpickled:
+
+- ``format``/``version``: ``"bnash-policy"``, 1;
+- ``name``, ``kind`` (``ppo_sp``, ``ppo_noop``, ``bc``, ...);
+- ``net_spec``: the :class:`~bnash.policies.nets.NetSpec`;
+- ``encoding``: ``{"observation", "layout", "horizon_steps"}``, how observations are made;
+- ``state_dict``: the network's weights;
+- ``metadata``: seed, training steps, git commit, anything else the trainer records.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from bnash.env.encoding import Encoder
+from bnash.env.layouts import load_layout
+from bnash.env.state import BatchState
+from bnash.policies.base import Policy
+from bnash.policies.nets import NetSpec, PolicyNet
+
+ARTIFACT_FORMAT = "bnash-policy"
+ARTIFACT_VERSION = 1
+
+
+class PolicyArtifactError(ValueError):
+    """A policy file is missing, corrupt or of another format."""
+
+
+@dataclass(frozen=True)
+class EncodingSpec:
+    """How a policy turns a state into its observation."""
+
+    observation: str
+    layout: str
+    horizon_steps: int = 400
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"observation": self.observation, "layout": self.layout, "horizon_steps": self.horizon_steps}
+
+
+@dataclass
+class TorchPolicy(Policy):
+    """A :class:`PolicyNet` behind the common interface.
+
+    Attributes:
+        net: the network (kept in eval mode).
+        encoding: how observations are made.
+        name: readable name.
+        kind: what produced it (``ppo_sp``, ``bc``, ...).
+        metadata: seed, steps, git commit, ...
+        greedy: play the most likely action instead of sampling.
+    """
+
+    net: PolicyNet
+    encoding: EncodingSpec
+    name: str = "policy"
+    kind: str = "policy"
+    metadata: dict[str, Any] = field(default_factory=dict)
+    greedy: bool = False
+
+    def __post_init__(self) -> None:
+        self.layout_name = self.encoding.layout
+        self.net.eval()
+        self._encoder = Encoder(load_layout(self.encoding.layout), self.encoding.horizon_steps)
+
+    def observations(self, state: BatchState, seat: int) -> np.ndarray:
+        """``(B, *obs_shape)`` the observations of the player in ``seat``."""
+        if self.encoding.observation == "features":
+            return self._encoder.features(state)[:, seat]
+        return self._encoder.grid(state)[:, seat]
+
+    def logits(self, obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return self.net.logits(torch.from_numpy(np.ascontiguousarray(obs))).double().numpy()
+
+    def action_probs(self, state: BatchState, seat: int) -> np.ndarray:
+        logits = self.logits(self.observations(state, seat))
+        if self.greedy:
+            probs = np.zeros_like(logits)
+            probs[np.arange(len(logits)), logits.argmax(axis=1)] = 1.0
+            return probs
+        z = np.exp(logits - logits.max(axis=1, keepdims=True))
+        return z / z.sum(axis=1, keepdims=True)
+
+    def save(self, path: str | Path) -> Path:
+        return save_policy(path, self.net, self.encoding, name=self.name, kind=self.kind, metadata=self.metadata)
+
+
+def save_policy(
+    path: str | Path,
+    net: PolicyNet,
+    encoding: EncodingSpec,
+    *,
+    name: str,
+    kind: str,
+    metadata: dict[str, Any] | None = None,
+) -> Path:
+    """Write a policy file; returns its path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "format": ARTIFACT_FORMAT,
+        "version": ARTIFACT_VERSION,
+        "name": name,
+        "kind": kind,
+        "net_spec": net.spec.to_dict(),
+        "encoding": encoding.to_dict(),
+        "state_dict": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()},
+        "metadata": dict(metadata or {}),
+    }
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save(payload, tmp)
+    tmp.replace(path)  # never leave a half-written policy behind
+    return path
+
+
+def load_policy(path: str | Path, greedy: bool = False) -> TorchPolicy:
+    """Load a policy file written by :func:`save_policy`.
+
+    Raises:
+        PolicyArtifactError: naming the file and what is wrong with it.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise PolicyArtifactError(f"policy file {str(path)!r} does not exist")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises several types on a damaged file
+        raise PolicyArtifactError(f"policy file {str(path)!r} is corrupt or not a bnash policy: {err}") from err
+    if not isinstance(payload, dict) or payload.get("format") != ARTIFACT_FORMAT:
+        raise PolicyArtifactError(f"{str(path)!r} is not a bnash policy file (format {ARTIFACT_FORMAT!r})")
+    if payload.get("version") != ARTIFACT_VERSION:
+        raise PolicyArtifactError(
+            f"{str(path)!r} is policy format v{payload.get('version')}; this bnash reads v{ARTIFACT_VERSION}"
+        )
+    try:
+        spec = NetSpec.from_dict(payload["net_spec"])
+        net = PolicyNet(spec)
+        net.load_state_dict(payload["state_dict"])
+        enc = payload["encoding"]
+        encoding = EncodingSpec(enc["observation"], enc["layout"], int(enc["horizon_steps"]))
+    except (KeyError, RuntimeError, ValueError, TypeError) as err:
+        raise PolicyArtifactError(f"policy file {str(path)!r} is incompatible with this bnash: {err}") from err
+    return TorchPolicy(
+        net=net,
+        encoding=encoding,
+        name=str(payload["name"]),
+        kind=str(payload["kind"]),
+        metadata=dict(payload["metadata"]),
+        greedy=greedy,
+    )

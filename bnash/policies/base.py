@@ -1,0 +1,115 @@
+"""The common policy interface every partner, evaluator and the Bayes-Nash agent uses.
+
+A policy plays one seat (0 or 1) in each of B games on one layout. It reads the simulator state
+itself, so each policy brings its own encoding and the planner can roll any pair of policies out
+from any state.
+
+- ``action_probs(state, seat)`` -> ``(B, 6)`` the action distribution; pure, no history.
+- ``act(state, seat, rng)`` -> ``(B,)`` actions; a policy with history-dependent rules (the
+  unstuck rule, the Bayes-Nash belief) applies them here.
+- ``observe(state, joint_actions, seat)`` is called after each step with the state *before* the
+  step and the joint actions taken, so a policy can learn from what its partner did.
+- ``reset()`` starts a new episode.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from bnash.env import constants as C
+from bnash.env.state import BatchState
+
+
+class Policy(ABC):
+    """Base class. Subclasses implement :meth:`action_probs` and may override the rest.
+
+    Attributes:
+        name: a readable name, used in logs and results.
+        layout_name: the layout it was trained for, or None if it plays any layout.
+    """
+
+    name: str = "policy"
+    layout_name: str | None = None
+
+    def reset(self) -> None:
+        """Start a new episode: forget any history."""
+
+    @abstractmethod
+    def action_probs(self, state: BatchState, seat: int) -> np.ndarray:
+        """``(B, 6)`` float64 probabilities of each action for the player in ``seat``."""
+
+    def act(self, state: BatchState, seat: int, rng: np.random.Generator) -> np.ndarray:
+        """``(B,)`` int64 actions sampled from :meth:`action_probs`."""
+        return sample_actions(self.action_probs(state, seat), rng)
+
+    def observe(self, state: BatchState, joint_actions: np.ndarray, seat: int) -> None:
+        """See the joint actions ``(B, 2)`` taken from ``state``; the default ignores them."""
+
+    def check_layout(self, layout_name: str) -> None:
+        """Raise if this policy was trained for another layout than ``layout_name``."""
+        if self.layout_name is not None and self.layout_name != layout_name:
+            raise ValueError(
+                f"policy {self.name!r} was trained for layout {self.layout_name!r}, not {layout_name!r}"
+            )
+
+
+def sample_actions(probs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One draw per row of ``probs`` ``(B, A)``, by inverse CDF: ``(B,)`` int64."""
+    cdf = np.cumsum(probs, axis=1)
+    u = rng.random((probs.shape[0], 1)) * cdf[:, -1:]
+    return np.minimum((u > cdf).sum(axis=1), probs.shape[1] - 1).astype(np.int64)
+
+
+class UniformRandomPolicy(Policy):
+    """Every action equally likely, on any layout."""
+
+    name = "random"
+
+    def action_probs(self, state: BatchState, seat: int) -> np.ndarray:
+        return np.full((state.num_games, C.NUM_ACTIONS), 1.0 / C.NUM_ACTIONS)
+
+
+class StayPolicy(Policy):
+    """Always STAY: the noop partner at rate 1 without a base policy."""
+
+    name = "stay"
+
+    def action_probs(self, state: BatchState, seat: int) -> np.ndarray:
+        probs = np.zeros((state.num_games, C.NUM_ACTIONS))
+        probs[:, C.STAY] = 1.0
+        return probs
+
+
+class NoopPartner(Policy):
+    """``base`` with probability 1 - p, STAY otherwise: the partner PPO_noop^p is trained with.
+
+    Its action distribution is the mixture ``(1 - p) * base + p * onehot(STAY)``, which is also the
+    emission the HMM uses for this type.
+    """
+
+    def __init__(self, base: Policy, noop_prob: float, name: str | None = None) -> None:
+        if not 0.0 <= noop_prob <= 1.0:
+            raise ValueError(f"noop_prob must be in [0, 1], got {noop_prob}")
+        self.base = base
+        self.noop_prob = float(noop_prob)
+        self.name = name or f"{base.name}+noop{noop_prob:g}"
+        self.layout_name = base.layout_name
+
+    def reset(self) -> None:
+        self.base.reset()
+
+    def action_probs(self, state: BatchState, seat: int) -> np.ndarray:
+        probs = (1.0 - self.noop_prob) * self.base.action_probs(state, seat)
+        probs[:, C.STAY] += self.noop_prob
+        return probs
+
+    def act(self, state: BatchState, seat: int, rng: np.random.Generator) -> np.ndarray:
+        # Draw the noop coin first so the base policy's own act() (and its history) still runs.
+        actions = self.base.act(state, seat, rng)
+        noop = rng.random(state.num_games) < self.noop_prob
+        return np.where(noop, C.STAY, actions)
+
+    def observe(self, state: BatchState, joint_actions: np.ndarray, seat: int) -> None:
+        self.base.observe(state, joint_actions, seat)
