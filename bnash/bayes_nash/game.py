@@ -11,9 +11,6 @@ entry point the agent needs. ``mixed_nash_equilibria`` is an optional support-en
 for small games (see its docstring for what it misses in degenerate games).
 """
 
-# The payoff matrices keep the upper-case names A and B of the game-theory literature and Nashpy.
-# ruff: noqa: N803
-
 from __future__ import annotations
 
 from itertools import combinations

@@ -114,9 +114,7 @@ def forward_step(belief: ArrayLike, transition: ArrayLike, likelihood: ArrayLike
     mat = np.asarray(transition, dtype=np.float64)
     e = np.asarray(likelihood, dtype=np.float64)
     if b.ndim != 1 or mat.shape != (b.size, b.size) or e.shape != b.shape:
-        raise ValueError(
-            f"expected belief (T,), transition (T, T), likelihood (T,); got {b.shape}, {mat.shape}, {e.shape}"
-        )
+        raise ValueError(f"expected belief (T,), transition (T, T), likelihood (T,); got {b.shape}, {mat.shape}, {e.shape}")
     predicted = b @ mat
     mass = predicted.sum()
     if not (mass > 0.0 and np.isfinite(mass)):

@@ -36,7 +36,7 @@ def brute_force_pure_nash(A: np.ndarray, B: np.ndarray) -> list[tuple[int, int]]
     for i in range(A.shape[0]):
         for j in range(A.shape[1]):
             row_ok = all(A[i, j] >= A[k, j] for k in range(A.shape[0]))
-            col_ok = all(B[i, j] >= B[i, l] for l in range(A.shape[1]))
+            col_ok = all(B[i, j] >= B[i, m] for m in range(A.shape[1]))
             if row_ok and col_ok:
                 found.append((i, j))
     return found
@@ -104,7 +104,7 @@ def test_selection_is_uniform_over_the_pareto_set() -> None:
     B = np.array([[2, 0, 0], [0, 3, 0], [0, 0, 1]])
     rng = np.random.default_rng(12345)
     draws = 3000
-    picks = Counter()
+    picks: Counter[tuple[int | None, int | None]] = Counter()
     for _ in range(draws):
         choice = select_equilibrium(A, B, rng)
         assert (choice.num_equilibria, choice.num_pareto, choice.fallback) == (3, 2, False)
