@@ -13,7 +13,14 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from bnash.config import DataFetchConfig, DataReplayConfig, register_configs
+from bnash.config import (
+    DataFetchConfig,
+    DataReplayConfig,
+    PopulationConfig,
+    PPOTrainConfig,
+    TrainPartnersConfig,
+    register_configs,
+)
 
 CONF_DIR = str(Path(__file__).resolve().parent.parent / "conf")
 
@@ -60,9 +67,65 @@ def data_replay(cfg: DictConfig) -> None:
         sys.exit("bnash data replay: some transitions did not replay exactly")
 
 
+def _fail_fast(command: str, check: Callable[[], object]) -> None:
+    """Run ``check`` before any work starts; a bad value ends the command with its message."""
+    from bnash.env.layouts import LayoutError
+    from bnash.policies.artifact import PolicyArtifactError
+    from bnash.train.ppo import TrainingError
+
+    try:
+        check()
+    except (TrainingError, LayoutError, PolicyArtifactError, ValueError) as err:
+        sys.exit(f"bnash {command}: {err}")
+
+
+@hydra.main(config_path=CONF_DIR, config_name="train_sp", version_base="1.3")
+def train_sp(cfg: DictConfig) -> None:
+    from bnash.train.ppo import check_config, train_ppo
+    from bnash.train.ray_session import ray_session
+
+    conf = _to_object(cfg)
+    assert isinstance(conf, PPOTrainConfig)
+    _fail_fast("train sp", lambda: check_config(conf))
+    with ray_session(conf.ray, conf.torch_threads):
+        summary = train_ppo(conf)
+    print(f"{summary['name']}: {summary['policy_path']}")
+
+
+@hydra.main(config_path=CONF_DIR, config_name="train_noop", version_base="1.3")
+def train_noop(cfg: DictConfig) -> None:
+    from bnash.train.population import check_population, train_population
+    from bnash.train.ray_session import ray_session
+
+    conf = _to_object(cfg)
+    assert isinstance(conf, PopulationConfig)
+    _fail_fast("train noop", lambda: check_population(conf))
+    with ray_session(conf.ray, conf.torch_threads):
+        train_population(conf)
+
+
+@hydra.main(config_path=CONF_DIR, config_name="train_partners", version_base="1.3")
+def train_partners(cfg: DictConfig) -> None:
+    from bnash.train.population import check_population, train_population
+    from bnash.train.ppo import check_config, train_ppo
+    from bnash.train.ray_session import ray_session
+
+    conf = _to_object(cfg)
+    assert isinstance(conf, TrainPartnersConfig)
+    _fail_fast("train partners", lambda: check_config(conf.sp))
+    # The population's partner is the PPO_SP this command trains, so it is checked once it exists.
+    with ray_session(conf.sp.ray, conf.sp.torch_threads):
+        train_ppo(conf.sp)
+        _fail_fast("train partners", lambda: check_population(conf.noop))
+        train_population(conf.noop)
+
+
 COMMANDS: dict[tuple[str, ...], tuple[Callable[[], None], str]] = {
     ("data", "fetch"): (data_fetch, "download the 2019 human-human trials into the bnash cache"),
     ("data", "replay"): (data_replay, "replay every logged human transition through the simulator"),
+    ("train", "sp"): (train_sp, "train PPO_SP by self-play (RLlib multi-agent PPO)"),
+    ("train", "noop"): (train_noop, "train the PPO_noop^p population in parallel on Ray"),
+    ("train", "partners"): (train_partners, "train PPO_SP, then the PPO_noop^p population with it"),
 }
 
 

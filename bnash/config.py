@@ -32,8 +32,128 @@ class DataReplayConfig:
     splits: list[str] = field(default_factory=lambda: ["train", "test"])  # splits to replay
 
 
+@dataclass
+class EnvConfig:
+    """The game every trainer and evaluator plays."""
+
+    layout: str = "cramped_room"  # a layout name (2019 aliases accepted) or a .layout path
+    horizon_steps: int = 400  # steps per episode, as in the 2019 study
+    observation: str = "features"  # "features" (compact vector, MLP) or "grid" (lossless planes, CNN)
+    shuffle_positions: bool = True  # swap the two seats with probability 0.5 per episode
+
+
+@dataclass
+class ModelConfig:
+    """The actor-critic network (bnash.policies.nets.NetSpec)."""
+
+    hidden: list[int] = field(default_factory=lambda: [64, 64])  # dense layer widths
+    conv_filters: list[int] = field(default_factory=lambda: [25, 25, 25])  # grid only: 5x5, 3x3, 3x3
+    vf_share_layers: bool = False  # the value head shares the policy trunk
+
+
+@dataclass
+class PPOSettings:
+    """PPO hyperparameters and the sampling layout on Ray (REFERENCE §4 is the starting point)."""
+
+    total_env_steps: int = 3_000_000  # training budget in env steps
+    train_batch_size: int = 12_000  # env steps per iteration (per learner)
+    minibatch_size: int = 2_000  # SGD minibatch
+    num_epochs: int = 8  # SGD passes over each batch
+    lr: float = 1e-3  # Adam learning rate
+    gamma: float = 0.99  # discount
+    gae_lambda: float = 0.95  # GAE lambda
+    clip_param: float = 0.2  # PPO ratio clip
+    grad_clip: float = 0.5  # global gradient-norm clip
+    vf_loss_coeff: float = 0.5  # value loss weight
+    vf_clip_param: float = 1000.0  # value clip, in return units (returns reach a few hundred)
+    kl_coeff: float = 0.0  # no KL penalty: the clip does the work
+    entropy_coeff_start: float = 0.1  # entropy bonus at step 0 ...
+    entropy_coeff_end: float = 0.01  # ... falling linearly to this
+    entropy_anneal_env_steps: int = 1_500_000  # ... over this many env steps
+    shaping_anneal_env_steps: int = 1_500_000  # shaped-reward factor falls from 1 to 0 over these steps
+    num_env_runners: int = 2  # sampling actors (0: sample in the training process)
+    num_envs_per_env_runner: int = 8  # games per actor, stepped together
+    num_cpus_per_env_runner: float = 1.0  # Ray CPUs reserved per actor
+
+
+@dataclass
+class PartnerConfig:
+    """Who the learner plays with: itself, or a frozen policy mixed with STAY at rate noop_prob."""
+
+    kind: str = "self_play"  # "self_play" or "fixed"
+    policy: str | None = None  # policy file of the fixed partner (None with noop_prob 1: always STAY)
+    noop_prob: float = 0.0  # probability the partner takes STAY instead of its own action
+
+
+@dataclass
+class TrackingConfig:
+    """MLflow: a SQLite database and artifacts under root."""
+
+    root: str = "mlruns"  # tracking folder (mlflow.db and artifacts/)
+    experiment: str = "bnash-train"  # MLflow experiment name
+
+
+@dataclass
+class RayConfig:
+    """Where Ray runs: a local instance with num_cpus, or an existing cluster at address."""
+
+    address: str | None = None  # e.g. "auto" or "10.0.0.1:6379"; None starts a local Ray
+    num_cpus: int | None = 2  # CPUs of the local Ray (ignored with an address)
+    temp_dir: str | None = None  # Ray's session folder; None: Ray's default
+
+
+@dataclass
+class PPOTrainConfig:
+    """``bnash train sp``: one PPO learner (self-play or with a fixed partner)."""
+
+    name: str = "ppo_sp"  # run name, also the MLflow run name
+    kind: str = "ppo_sp"  # what the exported policy is (ppo_sp, ppo_noop, ppo_bc)
+    seed: int = 0  # seeds Ray/RLlib, torch, numpy and the evaluation
+    env: EnvConfig = field(default_factory=EnvConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    train: PPOSettings = field(default_factory=PPOSettings)
+    partner: PartnerConfig = field(default_factory=PartnerConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    ray: RayConfig = field(default_factory=RayConfig)
+    run_dir: str = "runs/ppo_sp/seed0"  # checkpoints, progress, learning curve
+    export_path: str | None = None  # copy the final policy file here (e.g. the shipped models)
+    init_from: str | None = None  # start the learner from this policy file's weights
+    resume: bool = False  # continue from run_dir's last checkpoint
+    checkpoint_every_iterations: int = 5  # save a checkpoint this often
+    eval_episodes: int = 20  # 400-step episodes with the training partner after training
+    torch_threads: int = 1  # torch threads per process (2 cores are shared by everything)
+
+
+@dataclass
+class PopulationConfig(PPOTrainConfig):
+    """``bnash train noop``: PPO_noop^p for every p, trained in parallel on Ray.
+
+    The inherited fields are shared by every member; member p gets its own name, partner
+    (PPO_SP with noop rate p), run folder and export file.
+    """
+
+    noop_probs: list[float] = field(default_factory=lambda: [0.0, 0.25, 0.5, 0.75, 1.0])  # one learner per p
+    partner_policy: str = "bnash/models/cramped_room/ppo_sp_s0.pt"  # PPO_SP, the partner's base policy
+    init_from_partner: bool = True  # start each learner from PPO_SP's weights
+    cpus_per_member: float = 0.4  # Ray CPUs per member: 5 x 0.4 share 2 cores; 1+ on a cluster
+    export_dir: str | None = None  # copy each member's policy here as ppo_noop<p>_s<seed>.pt
+
+
+@dataclass
+class TrainPartnersConfig:
+    """``bnash train partners``: PPO_SP, then the PPO_noop^p population with it as partner."""
+
+    seed: int = 0  # seed of both stages
+    models_dir: str = "bnash/models/cramped_room"  # where both stages export their policies
+    sp: PPOTrainConfig = field(default_factory=PPOTrainConfig)
+    noop: PopulationConfig = field(default_factory=PopulationConfig)
+
+
 def register_configs() -> None:
     """Register every schema under its name, for the ``defaults`` lists in ``conf/``."""
     cs = ConfigStore.instance()
     cs.store(name="data_fetch_schema", node=DataFetchConfig)
     cs.store(name="data_replay_schema", node=DataReplayConfig)
+    cs.store(name="train_ppo_schema", node=PPOTrainConfig)
+    cs.store(name="train_population_schema", node=PopulationConfig)
+    cs.store(name="train_partners_schema", node=TrainPartnersConfig)

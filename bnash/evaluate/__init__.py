@@ -1,0 +1,1 @@
+"""Evaluation: pairing policies in the simulator, statistics, figures."""

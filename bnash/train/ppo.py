@@ -1,0 +1,417 @@
+"""Multi-agent PPO with RLlib (new API stack): self-play and training with a frozen partner.
+
+Reading order: the settings (``bnash.config.PPOTrainConfig``), the RLlib config builder, the
+metrics callback, then the loop in :func:`train_ppo`, which anneals the shaping factor, logs every
+iteration to MLflow, checkpoints, and exports the trained network as a Ray-free policy file.
+
+Self-play maps both agents to one shared module. With a partner, ``agent_0`` is the learner and
+``agent_1`` the frozen partner (an inference-only module, not in ``policies_to_train``); seats are
+shuffled per episode, so the learner plays both start positions.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from ray.rllib.algorithms.ppo import PPOConfig
+from ray.rllib.callbacks.callbacks import RLlibCallback
+from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+
+from bnash import tracking
+from bnash.config import PPOTrainConfig
+from bnash.env.encoding import grid_shape, num_features
+from bnash.env.layouts import load_layout
+from bnash.evaluate.rollout import mean_and_stderr, play_episodes
+from bnash.policies.artifact import EncodingSpec, PolicyArtifactError, TorchPolicy, load_policy, save_policy
+from bnash.policies.base import NoopPartner, Policy, StayPolicy
+from bnash.policies.nets import NetSpec, PolicyNet
+from bnash.train.module import BnashPPOModule, FrozenPartnerModule
+from bnash.train.multiagent_env import OvercookedMultiAgentEnv, set_shaping_factor_on_runner
+
+LEARNER, PARTNER, SHARED = "learner", "partner", "shared"
+PROGRESS_FILE = "progress.json"
+
+
+class TrainingError(RuntimeError):
+    """A training run cannot start or resume."""
+
+
+# --- config -> RLlib ---
+
+
+def net_spec(cfg: PPOTrainConfig) -> NetSpec:
+    layout = load_layout(cfg.env.layout)
+    shape = (num_features(layout),) if cfg.env.observation == "features" else grid_shape(layout)
+    return NetSpec(cfg.env.observation, shape, hidden=tuple(cfg.model.hidden), conv_filters=tuple(cfg.model.conv_filters),
+                   vf_share_layers=cfg.model.vf_share_layers)
+
+
+def _self_play_mapping(agent_id: str, episode: Any, **kwargs: Any) -> str:
+    return SHARED
+
+
+def _partner_mapping(agent_id: str, episode: Any, **kwargs: Any) -> str:
+    return LEARNER if agent_id == "agent_0" else PARTNER
+
+
+class SparseReturnCallback(RLlibCallback):
+    """Logs the team's sparse return and the shaped return of each episode, apart."""
+
+    def on_episode_step(self, *, episode: Any, **kwargs: Any) -> None:
+        infos = episode.get_infos(-1)
+        data = episode.custom_data
+        if "agent_0" in infos and "sparse_reward" in infos["agent_0"]:
+            data["sparse"] = data.get("sparse", 0.0) + float(infos["agent_0"]["sparse_reward"])
+            data["shaped"] = data.get("shaped", 0.0) + sum(float(i.get("shaped_reward", 0.0)) for i in infos.values())
+
+    def on_episode_end(self, *, episode: Any, metrics_logger: Any = None, **kwargs: Any) -> None:
+        if metrics_logger is not None:
+            metrics_logger.log_value("sparse_return", episode.custom_data.get("sparse", 0.0), reduce="mean", window=100)
+            metrics_logger.log_value("shaped_return", episode.custom_data.get("shaped", 0.0), reduce="mean", window=100)
+
+
+def build_rllib_config(cfg: PPOTrainConfig, partner_path: str | None, init_from: str | None = None) -> PPOConfig:
+    """The chained RLlib config for ``cfg``; ``partner_path`` None means self-play."""
+    p = cfg.train
+    spec = net_spec(cfg)
+    learner_spec = RLModuleSpec(module_class=BnashPPOModule, model_config={"net_spec": spec.to_dict()})
+    env_config = {
+        "layout": cfg.env.layout,
+        "horizon_steps": cfg.env.horizon_steps,
+        "observation": cfg.env.observation,
+        "shaping_factor": 1.0,
+        "shuffle_positions": cfg.env.shuffle_positions,
+        "seed": cfg.seed,
+    }
+    if cfg.partner.kind == "self_play":
+        modules = {SHARED: learner_spec}
+        mapping, to_train = _self_play_mapping, [SHARED]
+    else:
+        partner_spec = RLModuleSpec(
+            module_class=FrozenPartnerModule,
+            model_config={"policy_path": partner_path, "noop_prob": cfg.partner.noop_prob},
+        )
+        modules = {LEARNER: learner_spec, PARTNER: partner_spec}
+        mapping, to_train = _partner_mapping, [LEARNER]
+    entropy_schedule = [[0, p.entropy_coeff_start], [max(1, p.entropy_anneal_env_steps), p.entropy_coeff_end]]
+    return (
+        PPOConfig()
+        .environment(OvercookedMultiAgentEnv, env_config=env_config)
+        .env_runners(
+            num_env_runners=p.num_env_runners,
+            num_envs_per_env_runner=p.num_envs_per_env_runner,
+            num_cpus_per_env_runner=p.num_cpus_per_env_runner,
+            rollout_fragment_length="auto",
+        )
+        .multi_agent(policies=set(modules), policy_mapping_fn=mapping, policies_to_train=to_train)
+        .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs=modules))
+        .training(
+            lr=p.lr,
+            gamma=p.gamma,
+            lambda_=p.gae_lambda,
+            clip_param=p.clip_param,
+            grad_clip=p.grad_clip,
+            vf_loss_coeff=p.vf_loss_coeff,
+            vf_clip_param=p.vf_clip_param,
+            entropy_coeff=entropy_schedule,
+            kl_coeff=p.kl_coeff,
+            train_batch_size_per_learner=p.train_batch_size,
+            minibatch_size=p.minibatch_size,
+            num_epochs=p.num_epochs,
+        )
+        .learners(num_learners=0)
+        .callbacks(SparseReturnCallback)
+        .debugging(seed=cfg.seed)
+    )
+
+
+# --- partner and export ---
+
+
+def partner_policy(cfg: PPOTrainConfig) -> Policy | None:
+    """The training partner as a bnash policy (for evaluation), or None for self-play."""
+    if cfg.partner.kind == "self_play":
+        return None
+    if not 0.0 <= cfg.partner.noop_prob <= 1.0:
+        raise TrainingError(f"partner.noop_prob must be in [0, 1], got {cfg.partner.noop_prob}")
+    if cfg.partner.policy is None:
+        if cfg.partner.noop_prob < 1.0:
+            raise TrainingError("partner.policy is required unless partner.noop_prob is 1")
+        return StayPolicy()
+    base = load_policy(cfg.partner.policy)
+    base.check_layout(load_layout(cfg.env.layout).name)
+    return NoopPartner(base, cfg.partner.noop_prob) if cfg.partner.noop_prob > 0 else base
+
+
+def _learner_module(algo: Any, cfg: PPOTrainConfig) -> BnashPPOModule:
+    module_id = SHARED if cfg.partner.kind == "self_play" else LEARNER
+    module = algo.get_module(module_id)
+    assert isinstance(module, BnashPPOModule)
+    return module
+
+
+def export_policy(algo: Any, cfg: PPOTrainConfig, path: Path, env_steps: int, name: str) -> TorchPolicy:
+    """Write the learner's network as a Ray-free policy file and return it loaded back."""
+    module = _learner_module(algo, cfg)
+    net = PolicyNet(module.net.spec)
+    net.load_state_dict({k: v.detach().cpu() for k, v in module.net.state_dict().items()})
+    encoding = EncodingSpec(cfg.env.observation, load_layout(cfg.env.layout).name, cfg.env.horizon_steps)
+    metadata = {
+        "layout": encoding.layout,
+        "seed": cfg.seed,
+        "env_steps": int(env_steps),
+        "git_commit": tracking.git_commit(),
+        "partner": cfg.partner.kind,
+        "noop_prob": cfg.partner.noop_prob,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    save_policy(path, net, encoding, name=name, kind=cfg.kind, metadata=metadata)
+    return load_policy(path)
+
+
+def _init_learner_from(algo: Any, cfg: PPOTrainConfig, path: str) -> None:
+    """Start the learner from an exported policy's weights (PPO_noop^p starts from PPO_SP)."""
+    source = load_policy(path)
+    if source.net.spec.to_dict() != net_spec(cfg).to_dict():
+        raise TrainingError(f"init_from {path!r} has network {source.net.spec}, this run builds {net_spec(cfg)}")
+    module_id = SHARED if cfg.partner.kind == "self_play" else LEARNER
+    weights = {k: v.clone() for k, v in source.net.state_dict().items()}
+
+    def load(learner: Any) -> None:
+        learner.module[module_id].net.load_state_dict(weights)
+
+    algo.learner_group.foreach_learner(load)
+    algo.env_runner_group.sync_weights(from_worker_or_learner_group=algo.learner_group)
+
+
+# --- the loop ---
+
+
+def _metric(result: dict[str, Any], *path: str) -> float:
+    node: Any = result
+    for key in path:
+        if not isinstance(node, dict) or key not in node:
+            return float("nan")
+        node = node[key]
+    try:
+        return float(node)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def iteration_metrics(result: dict[str, Any], module_id: str) -> dict[str, float]:
+    """The per-iteration numbers bnash logs, as ``train/...`` names."""
+    learner = result.get("learners", {}).get(module_id, {})
+    return {
+        "train/sparse_return": _metric(result, "env_runners", "sparse_return"),
+        "train/shaped_return": _metric(result, "env_runners", "shaped_return"),
+        "train/episode_return": _metric(result, "env_runners", "episode_return_mean"),
+        "train/policy_loss": float(learner.get("policy_loss", float("nan"))),
+        "train/vf_loss": float(learner.get("vf_loss", float("nan"))),
+        "train/total_loss": float(learner.get("total_loss", float("nan"))),
+        "train/entropy": float(learner.get("entropy", float("nan"))),
+        "train/kl": float(learner.get("mean_kl_loss", float("nan"))),
+        "train/entropy_coeff": float(learner.get("curr_entropy_coeff", float("nan"))),
+    }
+
+
+def shaping_factor(cfg: PPOTrainConfig, env_steps: int) -> float:
+    """Linear anneal of the shaped-reward factor from 1 to 0 over ``shaping_anneal_env_steps``."""
+    horizon = cfg.train.shaping_anneal_env_steps
+    return 0.0 if horizon <= 0 else max(0.0, 1.0 - env_steps / horizon)
+
+
+def _format_eta(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "?"
+    minutes, secs = divmod(int(seconds), 60)
+    hours, minutes = divmod(minutes, 60)
+    return f"{hours}h{minutes:02d}m" if hours else f"{minutes}m{secs:02d}s"
+
+
+def learning_curve_png(history: list[dict[str, float]], path: Path, title: str) -> Path:
+    """Sparse and shaped return against env steps, one PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = [h["env_steps"] for h in history]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot(steps, [h["train/sparse_return"] for h in history], label="sparse return (team)")
+    ax.plot(steps, [h["train/shaped_return"] for h in history], label="shaped return (both agents)", alpha=0.7)
+    if any("train/shaping_factor" in h for h in history):
+        ax2 = ax.twinx()
+        ax2.plot(steps, [h.get("train/shaping_factor", float("nan")) for h in history], "k:", label="shaping factor")
+        ax2.set_ylabel("shaping factor")
+        ax2.set_ylim(0, 1.05)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("return per 400-step episode")
+    ax.set_title(title)
+    ax.legend(loc="upper left")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def check_config(cfg: PPOTrainConfig) -> None:
+    """Fail fast, before Ray starts, on a bad value; the message names it and what is allowed."""
+    load_layout(cfg.env.layout)  # raises LayoutError listing the known layouts
+    for name in ("total_env_steps", "train_batch_size", "minibatch_size", "num_epochs", "num_envs_per_env_runner"):
+        value = getattr(cfg.train, name)
+        if value <= 0:
+            raise TrainingError(f"train.{name} must be positive, got {value}")
+    if cfg.train.num_env_runners < 0:
+        raise TrainingError(f"train.num_env_runners must be >= 0, got {cfg.train.num_env_runners}")
+    if cfg.train.minibatch_size > cfg.train.train_batch_size:
+        raise TrainingError(
+            f"train.minibatch_size ({cfg.train.minibatch_size}) must not exceed train.train_batch_size ({cfg.train.train_batch_size})"
+        )
+    if cfg.env.observation not in ("features", "grid"):
+        raise TrainingError(f"env.observation must be 'features' or 'grid', got {cfg.env.observation!r}")
+    if cfg.partner.kind not in ("self_play", "fixed"):
+        raise TrainingError(f"partner.kind must be 'self_play' or 'fixed', got {cfg.partner.kind!r}")
+    try:
+        partner_policy(cfg)
+        if cfg.init_from:
+            load_policy(cfg.init_from)
+    except PolicyArtifactError as err:
+        raise TrainingError(str(err)) from err
+    if cfg.resume:
+        progress = Path(cfg.run_dir) / PROGRESS_FILE
+        if not progress.is_file():
+            raise TrainingError(f"resume=true but {progress} does not exist: nothing to resume from")
+        try:
+            saved = json.loads(progress.read_text())
+        except json.JSONDecodeError as err:
+            raise TrainingError(f"checkpoint progress file {progress} is corrupt: {err}") from err
+        if saved.get("net_spec") != net_spec(cfg).to_dict() or saved.get("layout") != load_layout(cfg.env.layout).name:
+            raise TrainingError(
+                f"checkpoint in {cfg.run_dir} is incompatible: it was trained for layout {saved.get('layout')!r} with"
+                f" network {saved.get('net_spec')}, this run asks for {load_layout(cfg.env.layout).name!r} with {net_spec(cfg).to_dict()}"
+            )
+        if not (Path(cfg.run_dir) / "checkpoint").is_dir():
+            raise TrainingError(f"resume=true but the checkpoint folder {Path(cfg.run_dir) / 'checkpoint'} is missing")
+
+
+def train_ppo(cfg: PPOTrainConfig, parent_run_id: str | None = None, log: Any = print) -> dict[str, Any]:
+    """Train one PPO learner as ``cfg`` says; returns a summary dict. Ray must be initialised."""
+    check_config(cfg)
+    torch.set_num_threads(cfg.torch_threads)
+    os.environ.setdefault("OMP_NUM_THREADS", str(cfg.torch_threads))
+    np.random.seed(cfg.seed)
+    torch.manual_seed(cfg.seed)
+    run_dir = Path(cfg.run_dir)
+    progress_path = run_dir / PROGRESS_FILE
+    saved: dict[str, Any] = json.loads(progress_path.read_text()) if cfg.resume else {}
+    if not cfg.resume and run_dir.exists():
+        shutil.rmtree(run_dir / "checkpoint", ignore_errors=True)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    module_id = SHARED if cfg.partner.kind == "self_play" else LEARNER
+    algo = build_rllib_config(cfg, cfg.partner.policy).build_algo()
+    history: list[dict[str, float]] = saved.get("history", [])
+    env_steps = int(saved.get("env_steps", 0))
+    iteration = int(saved.get("iteration", 0))
+    if cfg.resume:
+        algo.restore_from_path(str((run_dir / "checkpoint").resolve()))
+        log(f"[{cfg.name}] resumed from {run_dir / 'checkpoint'} at iteration {iteration}, {env_steps:,} env steps")
+    elif cfg.init_from:
+        _init_learner_from(algo, cfg, cfg.init_from)
+    params = {"config": _config_dict(cfg), "git_commit": tracking.git_commit()}
+    try:
+        with tracking.run(
+            cfg.tracking.experiment,
+            cfg.name,
+            params=params,
+            tags={"kind": cfg.kind, "layout": load_layout(cfg.env.layout).name, "seed": str(cfg.seed)},
+            root=cfg.tracking.root,
+            parent_run_id=parent_run_id,
+            resume_run_id=saved.get("mlflow_run_id"),
+        ) as run_id:
+            start, start_steps = time.time(), env_steps
+            while env_steps < cfg.train.total_env_steps:
+                factor = shaping_factor(cfg, env_steps)
+                algo.env_runner_group.foreach_env_runner(lambda r, f=factor: set_shaping_factor_on_runner(r, f))
+                t0 = time.time()
+                result = algo.train()
+                iteration += 1
+                new_steps = int(_metric(result, "env_runners", "num_env_steps_sampled_lifetime"))
+                dt = time.time() - t0
+                steps_this_iter = max(0, new_steps - env_steps) if new_steps == new_steps else 0
+                env_steps = new_steps
+                metrics = iteration_metrics(result, module_id)
+                metrics["train/shaping_factor"] = factor
+                metrics["train/env_steps_per_s"] = steps_this_iter / max(dt, 1e-9)
+                metrics["train/env_steps"] = float(env_steps)
+                tracking.log_metrics(run_id, metrics, step=env_steps)
+                history.append({"env_steps": float(env_steps), **metrics})
+                rate = (env_steps - start_steps) / max(time.time() - start, 1e-9)
+                eta = (cfg.train.total_env_steps - env_steps) / rate if rate > 0 else float("inf")
+                log(
+                    f"[{cfg.name}] it {iteration:4d} | {env_steps / 1e6:6.2f}M/{cfg.train.total_env_steps / 1e6:.2f}M steps"
+                    f" | sparse {metrics['train/sparse_return']:6.1f} | shaped {metrics['train/shaped_return']:6.1f}"
+                    f" | shaping {factor:.2f} | {metrics['train/env_steps_per_s']:5.0f} steps/s | ETA {_format_eta(eta)}"
+                )
+                if iteration % cfg.checkpoint_every_iterations == 0 or env_steps >= cfg.train.total_env_steps:
+                    _checkpoint(algo, cfg, run_dir, iteration, env_steps, history, run_id)
+            policy = export_policy(algo, cfg, run_dir / "policy.pt", env_steps, cfg.name)
+            partner = partner_policy(cfg) or policy
+            episodes = play_episodes(
+                load_layout(cfg.env.layout), policy, partner, cfg.eval_episodes, np.random.default_rng(cfg.seed)
+            )
+            mean, stderr = mean_and_stderr(episodes.sparse_return)
+            tracking.log_metrics(run_id, {"eval/sparse_return": mean, "eval/sparse_return_stderr": stderr}, step=env_steps)
+            log(f"[{cfg.name}] eval with its training partner: sparse return {mean:.1f} ± {stderr:.1f} ({cfg.eval_episodes} episodes)")
+            tracking.log_artifact(run_id, run_dir / "policy.pt", "policy")
+            curve = learning_curve_png(history, run_dir / "learning_curve.png", f"{cfg.name} on {cfg.env.layout}")
+            tracking.log_artifact(run_id, curve, "plots")
+            (run_dir / "history.json").write_text(json.dumps(history))
+            if cfg.export_path:
+                Path(cfg.export_path).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(run_dir / "policy.pt", cfg.export_path)
+                log(f"[{cfg.name}] exported {cfg.export_path}")
+            return {
+                "name": cfg.name,
+                "run_id": run_id,
+                "policy_path": str(cfg.export_path or run_dir / "policy.pt"),
+                "env_steps": env_steps,
+                "eval_sparse_return": mean,
+                "eval_sparse_return_stderr": stderr,
+                "wall_clock_s": time.time() - start,
+            }
+    finally:
+        algo.stop()
+
+
+def _checkpoint(algo: Any, cfg: PPOTrainConfig, run_dir: Path, iteration: int, env_steps: int,
+                history: list[dict[str, float]], run_id: str) -> None:
+    tmp = run_dir / "checkpoint.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    algo.save_to_path(str(tmp.resolve()))
+    shutil.rmtree(run_dir / "checkpoint", ignore_errors=True)
+    tmp.rename(run_dir / "checkpoint")  # the previous checkpoint is replaced only once the new one is whole
+    progress = {
+        "iteration": iteration,
+        "env_steps": env_steps,
+        "mlflow_run_id": run_id,
+        "history": history,
+        "net_spec": net_spec(cfg).to_dict(),
+        "layout": load_layout(cfg.env.layout).name,
+    }
+    (run_dir / PROGRESS_FILE).write_text(json.dumps(progress))
+
+
+def _config_dict(cfg: PPOTrainConfig) -> dict[str, Any]:
+    return asdict(cfg)

@@ -1,0 +1,40 @@
+"""Starting and stopping Ray: a local instance on a few cores, or an existing cluster by address."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Iterator
+
+import ray
+
+from bnash.config import RayConfig
+
+
+@contextlib.contextmanager
+def ray_session(cfg: RayConfig, torch_threads: int = 1) -> Iterator[None]:
+    """``ray.init`` as ``cfg`` says, shut down afterwards (unless Ray was already running).
+
+    Workers inherit ``OMP_NUM_THREADS``/``MKL_NUM_THREADS`` so torch in every actor keeps to
+    ``torch_threads`` threads: Ray, torch and the tests share the same few cores.
+    """
+    if ray.is_initialized():
+        yield
+        return
+    env_vars = {"OMP_NUM_THREADS": str(torch_threads), "MKL_NUM_THREADS": str(torch_threads)}
+    kwargs: dict[str, object] = {
+        "include_dashboard": False,
+        "runtime_env": {"env_vars": env_vars},
+        "log_to_driver": True,
+    }
+    if cfg.address is not None:
+        kwargs["address"] = cfg.address
+    else:
+        kwargs["num_cpus"] = cfg.num_cpus
+        if cfg.temp_dir is not None:
+            kwargs["_temp_dir"] = os.path.abspath(cfg.temp_dir)
+    ray.init(**kwargs)  # type: ignore[arg-type]
+    try:
+        yield
+    finally:
+        ray.shutdown()

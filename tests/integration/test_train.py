@@ -1,0 +1,156 @@
+"""PPO training end to end with tiny budgets on a local 2-CPU Ray: runs, exports, MLflow, resume."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import ray
+import torch
+
+from bnash import tracking
+from bnash.cli import main
+from bnash.env import constants as C
+from bnash.env.encoding import num_features
+from bnash.env.layouts import load_layout
+from bnash.env.state import start_state
+from bnash.policies.artifact import EncodingSpec, load_policy, save_policy
+from bnash.policies.nets import NetSpec, PolicyNet
+from bnash.train.module import FrozenPartnerModule
+
+pytestmark = pytest.mark.slow
+
+TINY = [
+    "train.total_env_steps=400",
+    "train.train_batch_size=400",
+    "train.minibatch_size=200",
+    "train.num_epochs=1",
+    "train.num_env_runners=0",
+    "train.num_envs_per_env_runner=1",
+    "eval_episodes=2",
+    "checkpoint_every_iterations=1",
+]
+
+
+@pytest.fixture(scope="module")
+def local_ray(tmp_path_factory):
+    ray.init(num_cpus=2, include_dashboard=False, _temp_dir=str(tmp_path_factory.mktemp("ray")), log_to_driver=False)
+    yield
+    ray.shutdown()
+
+
+@pytest.fixture(scope="module")
+def sp_policy_file(tmp_path_factory) -> Path:
+    """An untrained PPO_SP-shaped policy file: a valid partner for the population tests."""
+    layout = load_layout("cramped_room")
+    torch.manual_seed(0)
+    net = PolicyNet(NetSpec("features", (num_features(layout),)))
+    path = tmp_path_factory.mktemp("models") / "ppo_sp_s0.pt"
+    return save_policy(path, net, EncodingSpec("features", "cramped_room"), name="ppo_sp", kind="ppo_sp")
+
+
+def _runs(root: Path, experiment: str = "bnash-train"):
+    tracking.configure(root)
+    return tracking.search_runs(experiment, root=root)
+
+
+def test_one_iteration_of_train_sp_logs_a_run_and_exports_a_loadable_policy(local_ray, tmp_path: Path) -> None:
+    export = tmp_path / "models" / "ppo_sp_s0.pt"
+    main(["train", "sp", *TINY, f"tracking.root={tmp_path / 'mlruns'}", f"run_dir={tmp_path / 'run'}",
+          f"export_path={export}", f"hydra.run.dir={tmp_path / 'hydra'}"])
+    runs = _runs(tmp_path / "mlruns")
+    assert len(runs) == 1
+    run = runs[0]
+    assert run.info.status == "FINISHED"
+    assert run.data.params["config.env.layout"] == "cramped_room"
+    assert "git_commit" in run.data.params and run.data.tags["kind"] == "ppo_sp"
+    for name in ("train/sparse_return", "train/shaped_return", "train/env_steps_per_s", "train/entropy", "eval/sparse_return"):
+        assert name in run.data.metrics, name
+    policy = load_policy(export)
+    assert policy.metadata["layout"] == "cramped_room" and policy.metadata["env_steps"] >= 400
+    probs = policy.action_probs(start_state(load_layout("cramped_room"), 3), seat=1)
+    assert probs.shape == (3, C.NUM_ACTIONS) and np.allclose(probs.sum(axis=1), 1.0)
+    assert (tmp_path / "run" / "learning_curve.png").stat().st_size > 1000
+
+
+def test_resume_continues_from_the_checkpoint(local_ray, tmp_path: Path) -> None:
+    common = [*TINY, f"tracking.root={tmp_path / 'mlruns'}", f"run_dir={tmp_path / 'run'}", f"hydra.run.dir={tmp_path / 'h'}"]
+    main(["train", "sp", *common])
+    first = json.loads((tmp_path / "run" / "progress.json").read_text())
+    main(["train", "sp", *[a for a in common if not a.startswith("train.total_env_steps")],
+          "train.total_env_steps=800", "resume=true"])
+    second = json.loads((tmp_path / "run" / "progress.json").read_text())
+    assert first["iteration"] == 1 and second["iteration"] == 2  # one more iteration, not two from scratch
+    assert second["env_steps"] == 800 and len(second["history"]) == 2
+    runs = _runs(tmp_path / "mlruns")
+    assert len(runs) == 1 and runs[0].info.status == "FINISHED"  # the resumed run is the same MLflow run
+
+
+def test_population_trains_every_member_as_a_child_run(local_ray, tmp_path: Path, sp_policy_file: Path) -> None:
+    main(["train", "noop", *TINY, f"partner_policy={sp_policy_file}", f"tracking.root={tmp_path / 'mlruns'}",
+          f"run_dir={tmp_path / 'runs'}", f"export_dir={tmp_path / 'models'}", f"hydra.run.dir={tmp_path / 'h'}"])
+    runs = _runs(tmp_path / "mlruns")
+    parents = [r for r in runs if r.data.tags.get("kind") == "ppo_noop_population"]
+    assert len(parents) == 1
+    children = [r for r in runs if r.data.tags.get("mlflow.parentRunId") == parents[0].info.run_id]
+    assert sorted(r.info.run_name for r in children) == sorted(f"ppo_noop{p:g}" for p in (0, 0.25, 0.5, 0.75, 1))
+    assert all(r.info.status == "FINISHED" for r in [*children, *parents])
+    for p in (0, 0.25, 0.5, 0.75, 1):
+        policy = load_policy(tmp_path / "models" / f"ppo_noop{p:g}_s0.pt")
+        assert policy.metadata["noop_prob"] == p
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["env.layout=nowhere"], "unknown layout 'nowhere'; known layouts: "),
+        (["train.total_env_steps=0"], "train.total_env_steps must be positive, got 0"),
+        (["train.minibatch_size=5000", "train.train_batch_size=400"], "must not exceed"),
+        (["resume=true", "run_dir=/nonexistent/run"], "progress.json does not exist"),
+        (["partner.kind=fixed", "partner.policy=/nonexistent.pt"], "policy file '/nonexistent.pt' does not exist"),
+    ],
+)
+def test_bad_config_fails_before_ray_starts(overrides: list[str], message: str, tmp_path: Path) -> None:
+    was_running = ray.is_initialized()
+    with pytest.raises(SystemExit) as err:
+        main(["train", "sp", *overrides, f"hydra.run.dir={tmp_path}"])
+    assert message in str(err.value)
+    assert ray.is_initialized() == was_running
+
+
+def test_bad_population_config_fails_fast(tmp_path: Path, sp_policy_file: Path) -> None:
+    with pytest.raises(SystemExit, match=r"noop rate 1.5 in noop_probs is outside \[0, 1\]"):
+        main(["train", "noop", "noop_probs=[0,1.5]", f"partner_policy={sp_policy_file}", f"hydra.run.dir={tmp_path}"])
+    with pytest.raises(SystemExit, match="does not exist"):
+        main(["train", "noop", "partner_policy=/nonexistent/ppo_sp.pt", f"hydra.run.dir={tmp_path}"])
+
+
+def test_incompatible_checkpoint_names_the_file_and_why(local_ray, tmp_path: Path) -> None:
+    common = [*TINY, f"tracking.root={tmp_path / 'mlruns'}", f"run_dir={tmp_path / 'run'}", f"hydra.run.dir={tmp_path / 'h'}"]
+    main(["train", "sp", *common])
+    with pytest.raises(SystemExit, match="incompatible: it was trained for layout 'cramped_room'"):
+        main(["train", "sp", *common, "resume=true", "model.hidden=[32]"])
+
+
+@pytest.mark.parametrize("noop_prob", [0.0, 0.5, 1.0])
+def test_frozen_noop_partner_module_stays_at_rate_p(sp_policy_file: Path, noop_prob: float) -> None:
+    """The RLlib partner module samples STAY at rate p on top of its base policy's own STAYs."""
+    layout = load_layout("cramped_room")
+    module = FrozenPartnerModule(
+        observation_space=gym.spaces.Box(-1, 1, (num_features(layout),), np.float32),
+        action_space=gym.spaces.Discrete(C.NUM_ACTIONS),
+        inference_only=True,
+        model_config={"policy_path": str(sp_policy_file), "noop_prob": noop_prob},
+    )
+    base = load_policy(sp_policy_file)
+    obs = torch.from_numpy(base.observations(start_state(layout, 4000), seat=1))
+    logits = module.forward_inference({"obs": obs})["action_dist_inputs"]
+    torch.manual_seed(0)
+    actions = torch.distributions.Categorical(logits=logits).sample().numpy()
+    base_stay = base.action_probs(start_state(layout, 1), seat=1)[0, C.STAY]
+    expected = noop_prob + (1 - noop_prob) * base_stay
+    stderr = np.sqrt(expected * (1 - expected) / actions.size) + 1e-9
+    assert abs((actions == C.STAY).mean() - expected) < 4 * stderr + 1e-12

@@ -1,0 +1,89 @@
+"""The common policy interface: sampling, the noop partner's STAY rate, artifacts."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from bnash.env import constants as C
+from bnash.env.encoding import num_features
+from bnash.env.layouts import load_layout
+from bnash.env.state import start_state
+from bnash.policies.artifact import EncodingSpec, PolicyArtifactError, load_policy, save_policy
+from bnash.policies.base import NoopPartner, StayPolicy, UniformRandomPolicy, sample_actions
+from bnash.policies.nets import NetSpec, PolicyNet
+
+LAYOUT = load_layout("cramped_room")
+
+
+@pytest.fixture
+def policy_file(tmp_path: Path) -> Path:
+    torch.manual_seed(1)
+    net = PolicyNet(NetSpec("features", (num_features(LAYOUT),), hidden=(16, 16)))
+    return save_policy(tmp_path / "p.pt", net, EncodingSpec("features", "cramped_room"), name="p", kind="test",
+                       metadata={"seed": 3})
+
+
+def test_sample_actions_follows_the_distribution() -> None:
+    probs = np.tile([0.1, 0.0, 0.2, 0.0, 0.6, 0.1], (20000, 1))
+    counts = np.bincount(sample_actions(probs, np.random.default_rng(0)), minlength=6) / 20000
+    assert np.allclose(counts, probs[0], atol=0.015) and counts[1] == 0 and counts[3] == 0
+
+
+@pytest.mark.parametrize("noop_prob", [0.0, 0.5, 1.0])
+def test_noop_partner_takes_stay_at_rate_p(noop_prob: float) -> None:
+    partner = NoopPartner(UniformRandomPolicy(), noop_prob)
+    state = start_state(LAYOUT, 20000)
+    actions = partner.act(state, 0, np.random.default_rng(0))
+    expected = noop_prob + (1 - noop_prob) / C.NUM_ACTIONS
+    stderr = np.sqrt(expected * (1 - expected) / actions.size)
+    assert abs((actions == C.STAY).mean() - expected) <= 4 * stderr + 1e-12
+    assert np.allclose(partner.action_probs(state, 0)[0, C.STAY], expected)
+
+
+def test_noop_rate_outside_0_1_raises() -> None:
+    with pytest.raises(ValueError, match=r"noop_prob must be in \[0, 1\], got 1.2"):
+        NoopPartner(StayPolicy(), 1.2)
+
+
+def test_artifact_round_trip_gives_identical_outputs(policy_file: Path) -> None:
+    policy = load_policy(policy_file)
+    again = load_policy(policy_file)
+    state = start_state(LAYOUT, 5)
+    assert np.array_equal(policy.action_probs(state, 0), again.action_probs(state, 0))
+    assert policy.metadata == {"seed": 3} and policy.layout_name == "cramped_room"
+    with pytest.raises(ValueError, match="trained for layout 'cramped_room', not 'coordination_ring'"):
+        policy.check_layout("coordination_ring")
+
+
+def test_artifact_errors_name_the_file(tmp_path: Path, policy_file: Path) -> None:
+    with pytest.raises(PolicyArtifactError, match="does not exist"):
+        load_policy(tmp_path / "none.pt")
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"garbage")
+    with pytest.raises(PolicyArtifactError, match="bad.pt' is corrupt"):
+        load_policy(bad)
+    other = tmp_path / "other.pt"
+    torch.save({"format": "something-else"}, other)
+    with pytest.raises(PolicyArtifactError, match="not a bnash policy file"):
+        load_policy(other)
+    payload = torch.load(policy_file, weights_only=True)
+    payload["state_dict"].pop(next(iter(payload["state_dict"])))
+    torch.save(payload, tmp_path / "broken.pt")
+    with pytest.raises(PolicyArtifactError, match="incompatible"):
+        load_policy(tmp_path / "broken.pt")
+
+
+def test_artifact_loads_without_ray_quickly(policy_file: Path) -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, time; t = time.time(); from bnash.policies.artifact import load_policy; "
+        f"load_policy({str(policy_file)!r}); assert 'ray' not in sys.modules; print(time.time() - t)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert float(out.stdout.strip()) < 5.0  # import torch + numba + load; the load itself is milliseconds
