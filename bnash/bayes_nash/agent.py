@@ -1,0 +1,179 @@
+"""The Bayes-Nash agent: HMM type inference plus Pareto-optimal Nash play, as a common Policy.
+
+Each step, for each game of the batch:
+
+- ``observe`` updates the belief over types with the human's last action: the emission of type θ
+  is its human policy's probability of that action, floored (:mod:`bnash.bayes_nash.hmm`);
+- ``act`` takes the most likely type θ* and plans with :func:`bnash.bayes_nash.planner.decide`:
+  k x k game of sampled action sequences, a Pareto-optimal pure equilibrium, the robot's first
+  action. It replans every ``replan_every`` steps and plays its plan open-loop in between.
+
+The agent can sit in either seat and play with any partner. Per-episode diagnostics (belief trace,
+chosen types, equilibrium counts, fallback rate, decision time) come from :meth:`diagnostics`;
+the caller logs them.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from bnash.bayes_nash.hmm import BeliefTracker, TypeHMM
+from bnash.bayes_nash.planner import EQUILIBRIUM_MODES, decide
+from bnash.bayes_nash.types import PartnerType
+from bnash.env.state import BatchState
+from bnash.policies.base import Policy
+
+
+@dataclass
+class BayesNashSettings:
+    """The agent's parameters (the Hydra schema ``agent: bayes_nash`` uses the same fields)."""
+
+    k: int = 4  # sequences sampled per player: the game is k x k
+    horizon: int = 10  # H, steps per sequence
+    stay_prob: float = 0.95  # ρ, the HMM's probability that the type stays the same each step
+    floor: float = 0.1  # ε, emission floor: e = (1 - ε) π(a) + ε / 6
+    prior: list[float] | None = None  # prior over the types; None: uniform
+    replan_every: int = 1  # replan after this many steps (1: every step)
+    equilibrium: str = "pure"  # "pure" (the paper's) or "mixed" (support enumeration)
+
+    def check(self) -> None:
+        """Raise ValueError naming any value outside its range."""
+        if self.k < 1:
+            raise ValueError(f"k must be >= 1, got {self.k}")
+        if self.horizon < 1:
+            raise ValueError(f"horizon (H) must be >= 1, got {self.horizon}")
+        if self.replan_every < 1 or self.replan_every > self.horizon:
+            raise ValueError(f"replan_every must be in [1, horizon={self.horizon}], got {self.replan_every}")
+        if self.equilibrium not in EQUILIBRIUM_MODES:
+            raise ValueError(f"equilibrium must be one of {EQUILIBRIUM_MODES}, got {self.equilibrium!r}")
+        for name in ("stay_prob", "floor"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {value}")
+
+
+@dataclass
+class _GameRecord:
+    """What the agent remembers of one game in the batch during an episode."""
+
+    tracker: BeliefTracker
+    plan: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.int64))
+    chosen_types: list[int] = field(default_factory=list)
+    num_equilibria: list[int] = field(default_factory=list)
+    num_pareto: list[int] = field(default_factory=list)
+    fallbacks: int = 0
+    decisions: int = 0
+    decision_s: list[float] = field(default_factory=list)
+
+
+class BayesNashAgent(Policy):
+    """The robot of the paper. Its types' policies must be trained for the layout it plays.
+
+    Args:
+        types: the type set (at least one).
+        settings: k, H, ρ, ε, prior, replan_every, equilibrium mode.
+        layout_name: the layout it plays; every type's policies are checked against it.
+    """
+
+    def __init__(self, types: Sequence[PartnerType], settings: BayesNashSettings, layout_name: str,
+                 name: str = "bayes_nash") -> None:
+        settings.check()
+        if not types:
+            raise ValueError("the type set is empty: give at least one type")
+        prior = settings.prior if settings.prior is not None else [1.0] * len(types)
+        if len(prior) != len(types):
+            raise ValueError(f"prior has {len(prior)} entries for {len(types)} types")
+        for t in types:
+            for role, policy in (("robot", t.robot), ("human", t.human)):
+                try:
+                    policy.check_layout(layout_name)
+                except ValueError as err:
+                    raise ValueError(f"type {t.name!r}, {role} policy: {err}") from err
+        self.types = list(types)
+        self.settings = settings
+        self.hmm = TypeHMM(prior=tuple(prior), stay_prob=settings.stay_prob, floor=settings.floor)
+        self.layout_name = layout_name
+        self.name = name
+        self._games: list[_GameRecord] = []
+
+    @property
+    def type_names(self) -> list[str]:
+        return [t.name for t in self.types]
+
+    def reset(self) -> None:
+        self._games = []
+        for t in self.types:
+            t.robot.reset()
+            t.human.reset()
+
+    def _records(self, num_games: int) -> list[_GameRecord]:
+        if len(self._games) != num_games:
+            if self._games:
+                raise ValueError(f"the agent tracks {len(self._games)} games; call reset() before playing {num_games}")
+            self._games = [_GameRecord(BeliefTracker(self.hmm)) for _ in range(num_games)]
+        return self._games
+
+    def beliefs(self) -> np.ndarray:
+        """``(B, T)`` the current belief over types in each game."""
+        return np.stack([g.tracker.belief for g in self._games])
+
+    def action_probs(self, state: BatchState, seat: int) -> np.ndarray:
+        """The most likely type's robot distribution per game: a summary, not what :meth:`act`
+        plays (it plans)."""
+        records = self._records(state.num_games)
+        out = np.empty((state.num_games, 6))
+        for b, rec in enumerate(records):
+            out[b] = self.types[rec.tracker.most_likely()].robot.action_probs(state.select(b), seat)[0]
+        return out
+
+    def act(self, state: BatchState, seat: int, rng: np.random.Generator) -> np.ndarray:
+        records = self._records(state.num_games)
+        actions = np.empty(state.num_games, dtype=np.int64)
+        s = self.settings
+        for b, rec in enumerate(records):
+            if rec.plan.size == 0:
+                start = time.perf_counter()
+                theta = rec.tracker.most_likely()
+                game = state.select(b)
+                chosen = self.types[theta]
+                decision = decide(game, seat, chosen.robot, chosen.human, s.k, s.horizon, rng, s.equilibrium)
+                rec.decision_s.append(time.perf_counter() - start)
+                rec.decisions += 1
+                rec.fallbacks += int(decision.fallback)
+                rec.num_equilibria.append(decision.num_equilibria)
+                rec.num_pareto.append(decision.num_pareto)
+                rec.plan = decision.robot_sequence[: s.replan_every]
+            rec.chosen_types.append(rec.tracker.most_likely())
+            actions[b], rec.plan = rec.plan[0], rec.plan[1:]
+        return actions
+
+    def observe(self, state: BatchState, joint_actions: np.ndarray, seat: int) -> None:
+        """Update each game's belief with the human's action (seat ``1 - seat``) taken from ``state``."""
+        records = self._records(state.num_games)
+        human_seat = 1 - seat
+        probs = np.stack([t.human.action_probs(state, human_seat) for t in self.types], axis=1)  # (B, T, 6)
+        for b, rec in enumerate(records):
+            rec.tracker.update(probs[b], int(joint_actions[b, human_seat]))
+
+    def diagnostics(self, game: int = 0) -> dict[str, Any]:
+        """The episode's diagnostics for one game of the batch."""
+        rec = self._games[game]
+        chosen = np.bincount(np.asarray(rec.chosen_types, dtype=np.int64), minlength=len(self.types))
+        steps = max(1, len(rec.chosen_types))
+        decision_ms = np.asarray(rec.decision_s) * 1e3
+        return {
+            "type_names": self.type_names,
+            "belief_trace": rec.tracker.trace,
+            "chosen_type_share": {n: float(c) / steps for n, c in zip(self.type_names, chosen, strict=True)},
+            "mean_num_equilibria": float(np.mean(rec.num_equilibria)) if rec.num_equilibria else 0.0,
+            "mean_num_pareto": float(np.mean(rec.num_pareto)) if rec.num_pareto else 0.0,
+            "fallback_rate": rec.fallbacks / max(1, rec.decisions),
+            "decisions": rec.decisions,
+            "decision_ms_mean": float(decision_ms.mean()) if decision_ms.size else 0.0,
+            "decision_ms_median": float(np.median(decision_ms)) if decision_ms.size else 0.0,
+        }

@@ -1,0 +1,107 @@
+"""Policies by name: the shipped models, simple baselines, policy files and user classes.
+
+A policy spec is one of:
+
+- a shipped model name: ``ppo_sp``, ``ppo_noop<p>`` (p in 0, 0.25, 0.5, 0.75, 1), ``bc``,
+  ``h_proxy``, ``ppo_bc``; it resolves to ``bnash/models/<layout>/<name>_s<seed>.pt``;
+- a baseline: ``random``, ``stay``;
+- a noop wrapper: ``noop(<spec>,<p>)``, e.g. ``noop(ppo_sp,0.75)``, the partner PPO_noop^p
+  trains with;
+- the path of a policy file (``.pt``);
+- an import path ``package.module.ClassName`` of a user's :class:`~bnash.policies.base.Policy`
+  subclass, constructed with no arguments (or with ``layout=...`` if it accepts it).
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import re
+from pathlib import Path
+
+from bnash.policies.artifact import load_policy
+from bnash.policies.base import NoopPartner, Policy, StayPolicy, UniformRandomPolicy
+
+MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+SHIPPED_NAMES = ("ppo_sp", "ppo_noop0", "ppo_noop0.25", "ppo_noop0.5", "ppo_noop0.75", "ppo_noop1", "bc", "h_proxy", "ppo_bc")
+BASELINES = ("random", "stay")
+_NOOP = re.compile(r"^noop\((?P<base>.+),\s*(?P<p>[0-9.]+)\)$")
+_SHIPPED_NOOP = re.compile(r"^ppo_noop(?P<p>[0-9.]+)$")
+
+
+class UnknownPolicyError(ValueError):
+    """A policy spec names nothing bnash can load."""
+
+
+def shipped_path(name: str, layout: str, seed: int = 0, models_dir: Path = MODELS_DIR) -> Path:
+    """Where the shipped model ``name`` for ``layout`` and ``seed`` lives."""
+    match = _SHIPPED_NOOP.match(name)
+    if match:
+        name = f"ppo_noop{float(match['p']):g}"
+    return models_dir / layout / f"{name}_s{seed}.pt"
+
+
+def resolve_policy(spec: str, layout: str, seed: int = 0, models_dir: Path = MODELS_DIR) -> Policy:
+    """Load the policy ``spec`` names for ``layout``; see the module docstring for the forms.
+
+    Raises:
+        UnknownPolicyError: naming the spec and the forms allowed.
+        PolicyArtifactError: for a missing or corrupt policy file.
+    """
+    spec = spec.strip()
+    if spec == "random":
+        return UniformRandomPolicy()
+    if spec == "stay":
+        return StayPolicy()
+    noop = _NOOP.match(spec)
+    if noop:
+        p = float(noop["p"])
+        return NoopPartner(resolve_policy(noop["base"], layout, seed, models_dir), p, name=f"noop({noop['base']},{p:g})")
+    if spec in SHIPPED_NAMES or _SHIPPED_NOOP.match(spec):
+        path = shipped_path(spec, layout, seed, models_dir)
+        if not path.is_file():
+            raise UnknownPolicyError(
+                f"policy {spec!r} has no shipped model for layout {layout!r}, seed {seed}: {path} is missing"
+                f" (train it, or give the path of a policy file)"
+            )
+        policy = load_policy(path)
+        policy.name = spec
+        return _maybe_unstuck(policy)
+    if spec.endswith(".pt") or Path(spec).is_file():
+        return _maybe_unstuck(load_policy(spec))
+    if "." in spec and re.fullmatch(r"[A-Za-z_][\w.]*\.[A-Za-z_]\w*", spec):
+        return _import_policy(spec, layout)
+    raise UnknownPolicyError(
+        f"unknown policy {spec!r}; give a shipped model ({', '.join(SHIPPED_NAMES)}), a baseline"
+        f" ({', '.join(BASELINES)}), noop(<policy>,<p>), a .pt policy file, or a package.module.ClassName"
+    )
+
+
+def _maybe_unstuck(policy: Policy) -> Policy:
+    """Human models carry the 2019 unstuck rule when their file says so."""
+    metadata = getattr(policy, "metadata", {})
+    if metadata.get("unstuck"):
+        try:
+            from bnash.policies.unstuck import UnstuckPolicy
+        except ImportError:  # pragma: no cover - the unstuck wrapper ships with the human models
+            return policy
+        wrapped = UnstuckPolicy(policy)
+        wrapped.name = policy.name
+        wrapped.layout_name = policy.layout_name
+        return wrapped
+    return policy
+
+
+def _import_policy(path: str, layout: str) -> Policy:
+    module_name, _, class_name = path.rpartition(".")
+    try:
+        cls = getattr(importlib.import_module(module_name), class_name)
+    except (ImportError, AttributeError) as err:
+        raise UnknownPolicyError(f"cannot import policy class {path!r}: {err}") from err
+    if not (inspect.isclass(cls) and issubclass(cls, Policy)):
+        raise UnknownPolicyError(f"{path!r} is not a bnash Policy subclass (bnash.policies.base.Policy)")
+    params = inspect.signature(cls).parameters
+    policy = cls(layout=layout) if "layout" in params else cls()
+    if getattr(policy, "name", "policy") == "policy":
+        policy.name = class_name
+    return policy
