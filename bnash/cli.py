@@ -6,6 +6,8 @@ work after the subcommand words, e.g. ``bnash data replay layouts=[cramped_room]
 
 from __future__ import annotations
 
+import contextlib
+import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -14,8 +16,12 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from bnash.config import (
+    BCTrainConfig,
     DataFetchConfig,
     DataReplayConfig,
+    EvaluateConfig,
+    ExperimentConfig,
+    PlayerConfig,
     PopulationConfig,
     PPOTrainConfig,
     TrainPartnersConfig,
@@ -79,17 +85,26 @@ def _fail_fast(command: str, check: Callable[[], object]) -> None:
         sys.exit(f"bnash {command}: {err}")
 
 
-@hydra.main(config_path=CONF_DIR, config_name="train_sp", version_base="1.3")
-def train_sp(cfg: DictConfig) -> None:
+def _train_single(command: str, cfg: DictConfig) -> None:
     from bnash.train.ppo import check_config, train_ppo
     from bnash.train.ray_session import ray_session
 
     conf = _to_object(cfg)
     assert isinstance(conf, PPOTrainConfig)
-    _fail_fast("train sp", lambda: check_config(conf))
+    _fail_fast(command, lambda: check_config(conf))
     with ray_session(conf.ray, conf.torch_threads):
         summary = train_ppo(conf)
     print(f"{summary['name']}: {summary['policy_path']}")
+
+
+@hydra.main(config_path=CONF_DIR, config_name="train_sp", version_base="1.3")
+def train_sp(cfg: DictConfig) -> None:
+    _train_single("train sp", cfg)
+
+
+@hydra.main(config_path=CONF_DIR, config_name="train_ppo_bc", version_base="1.3")
+def train_ppo_bc(cfg: DictConfig) -> None:
+    _train_single("train ppo_bc", cfg)
 
 
 @hydra.main(config_path=CONF_DIR, config_name="train_noop", version_base="1.3")
@@ -120,12 +135,79 @@ def train_partners(cfg: DictConfig) -> None:
         train_population(conf.noop)
 
 
+@hydra.main(config_path=CONF_DIR, config_name="train_bc", version_base="1.3")
+def train_bc(cfg: DictConfig) -> None:
+    # Not _fail_fast: that imports the PPO trainer and with it Ray, which BC does not need.
+    from bnash.data.trials import HumanDataError
+    from bnash.env.layouts import LayoutError
+    from bnash.train.bc import check_config, train_human_models
+
+    conf = _to_object(cfg)
+    assert isinstance(conf, BCTrainConfig)
+    try:
+        check_config(conf)
+    except (HumanDataError, LayoutError, ValueError) as err:
+        sys.exit(f"bnash train bc: {err}")
+    for summary in train_human_models(conf):
+        print(f"{summary['model']}: {summary['policy_path']}")
+
+
+@hydra.main(config_path=CONF_DIR, config_name="evaluate", version_base="1.3")
+def evaluate(cfg: DictConfig) -> None:
+    from bnash.evaluate.experiment import check_players, evaluate_command, player_spec
+    from bnash.train.ray_session import ray_session
+
+    conf = _to_object(cfg)
+    assert isinstance(conf, EvaluateConfig)
+    _fail_fast("evaluate", lambda: check_players(
+        conf.env.layout, [player_spec(conf.agent), player_spec(conf.partner)], conf.seeds, conf.episodes_per_seed))
+    with ray_session(conf.ray) if conf.parallel else contextlib.nullcontext():
+        summary = evaluate_command(conf)
+    print(json.dumps(summary))
+
+
+def _player(node: object) -> PlayerConfig:
+    if isinstance(node, PlayerConfig):
+        return node
+    typed = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(PlayerConfig), node))
+    assert isinstance(typed, PlayerConfig)
+    return typed
+
+
+@hydra.main(config_path=CONF_DIR, config_name="experiment", version_base="1.3")
+def experiment(cfg: DictConfig) -> None:
+    from bnash.evaluate.experiment import EvaluationConfigError, experiment_command
+    from bnash.train.ray_session import ray_session
+
+    conf = _to_object(cfg)
+    assert isinstance(conf, ExperimentConfig)
+    # OmegaConf leaves the players inside dict-of-list nodes untyped: type them against the schema.
+    conf.conditions = {c: [_player(a) for a in agents] for c, agents in conf.conditions.items()}
+    conf.partners = {n: _player(p) for n, p in conf.partners.items()}
+    try:
+        with ray_session(conf.ray) if conf.parallel else contextlib.nullcontext():
+            results = experiment_command(conf)
+    except EvaluationConfigError as err:
+        sys.exit(f"bnash experiment: {err}")
+    flat = {
+        f"{exp}/{cond}/{agent}": {"mean": round(v["mean"], 2), "stderr": round(v["stderr"], 2)}
+        for exp, conds in results.items()
+        for cond, agents in conds.items()
+        for agent, v in agents.items()
+    }
+    print(json.dumps(flat))
+
+
 COMMANDS: dict[tuple[str, ...], tuple[Callable[[], None], str]] = {
     ("data", "fetch"): (data_fetch, "download the 2019 human-human trials into the bnash cache"),
     ("data", "replay"): (data_replay, "replay every logged human transition through the simulator"),
     ("train", "sp"): (train_sp, "train PPO_SP by self-play (RLlib multi-agent PPO)"),
     ("train", "noop"): (train_noop, "train the PPO_noop^p population in parallel on Ray"),
     ("train", "partners"): (train_partners, "train PPO_SP, then the PPO_noop^p population with it"),
+    ("evaluate",): (evaluate, "evaluate an agent with a partner over seeds and both positions"),
+    ("experiment",): (experiment, "run the paper's experiments on the shipped models (the main job)"),
+    ("train", "ppo_bc"): (train_ppo_bc, "train PPO_BC: PPO with a frozen BC partner"),
+    ("train", "bc"): (train_bc, "behaviour-clone the human trials: BC (train split) and H_proxy (test split)"),
 }
 
 

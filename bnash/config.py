@@ -8,9 +8,11 @@ so Hydra checks types and keys. Entry points turn the composed config into these
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 from hydra.core.config_store import ConfigStore
 
+from bnash.bayes_nash.agent import BayesNashSettings
 from bnash.env.layouts import STUDY_LAYOUTS
 
 
@@ -149,6 +151,81 @@ class TrainPartnersConfig:
     noop: PopulationConfig = field(default_factory=PopulationConfig)
 
 
+@dataclass
+class BCTrainConfig:
+    """``bnash train bc``: behaviour cloning of the human trials (BC on train, H_proxy on test)."""
+
+    layout: str = "cramped_room"  # a layout with human data (2019 aliases accepted)
+    data_dir: str = "data"  # folder of the human-data cache (BNASH_DATA_DIR overrides in conf/)
+    seed: int = 0  # seeds the validation split, the initial weights and the minibatch order
+    max_epochs: int = 100  # passes over the training rows, at most (2019: up to 100)
+    patience: int = 10  # stop after this many epochs without a lower validation loss
+    batch_size: int = 64  # rows per Adam step
+    lr: float = 1e-3  # Adam learning rate
+    hidden: list[int] = field(default_factory=lambda: [64, 64])  # MLP widths on the compact features
+    val_fraction: float = 0.15  # share of the games held out for validation (at least one game)
+    unstuck: bool = True  # the exported models play with the 2019 unstuck rule by default
+    horizon_steps: int = 400  # episode length of the encoding's time-left feature
+    export_dir: str | None = None  # copy the policies here as <model>_s<seed>.pt (e.g. bnash/models/cramped_room)
+    run_dir: str = "runs/bc/cramped_room/seed0"  # per-model policy, curves, confusion matrix, history
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    which: list[str] = field(default_factory=lambda: ["bc", "h_proxy"])  # bc: train split; h_proxy: test split
+    torch_threads: int = 1  # torch threads (2 cores are shared by everything)
+
+
+@dataclass
+class PlayerConfig:
+    """One side of a pairing: a policy spec, the Bayes-Nash agent, or a user's class.
+
+    ``policy`` takes the forms of ``bnash.policies.registry`` (shipped names such as ppo_sp,
+    ppo_noop0.75, bc, h_proxy, ppo_bc; random; stay; noop(<spec>,<p>); a .pt file; an import path).
+    ``_target_`` names a user's Policy class, built with ``params`` (and ``layout=`` if it takes it).
+    """
+
+    name: str = ""  # label in results; default: the policy spec, or "bayes_nash"
+    kind: str = "policy"  # "policy" or "bayes_nash"
+    policy: str = "ppo_sp"  # the policy spec (kind=policy)
+    types: list[Any] = field(default_factory=lambda: ["ppo_sp", "ppo_noop0.75"])  # Bayes-Nash type set
+    bayes_nash: BayesNashSettings = field(default_factory=BayesNashSettings)  # k, H, ρ, ε, ...
+    _target_: str | None = None  # a user's Policy class by import path: the plug-in point
+    params: dict[str, Any] = field(default_factory=dict)  # keyword arguments for _target_
+
+
+@dataclass
+class EvaluateConfig:
+    """``bnash evaluate``: one agent with one partner, N episodes per seed in both positions."""
+
+    env: EnvConfig = field(default_factory=EnvConfig)
+    agent: PlayerConfig = field(default_factory=lambda: PlayerConfig(name="bayes_nash", kind="bayes_nash"))
+    partner: PlayerConfig = field(default_factory=lambda: PlayerConfig(name="h_proxy", policy="h_proxy"))
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])  # episode seeds (and model seeds where shipped)
+    episodes_per_seed: int = 10  # episodes per seed, split evenly over the two positions
+    parallel: bool = True  # run the (seed, position) units as Ray tasks when Ray has more than one CPU
+    gif: bool = True  # log a GIF of one episode
+    output_dir: str = "outputs/evaluate"  # local copies of the artifacts
+    tracking: TrackingConfig = field(default_factory=lambda: TrackingConfig(experiment="bnash-eval"))
+    ray: RayConfig = field(default_factory=RayConfig)
+    skip_finished: bool = False  # in a sweep: skip a job whose MLflow run already FINISHED
+    sweep_name: str | None = None  # groups sweep jobs under one MLflow parent run
+
+
+@dataclass
+class ExperimentConfig:
+    """``bnash experiment``: the paper's experiments, each a partner, over conditions of agents."""
+
+    name: str = "paper"  # MLflow parent-run prefix
+    env: EnvConfig = field(default_factory=EnvConfig)
+    partners: dict[str, PlayerConfig] = field(default_factory=dict)  # experiment name -> partner
+    conditions: dict[str, list[PlayerConfig]] = field(default_factory=dict)  # condition -> agents
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])
+    episodes_per_seed: int = 10  # split evenly over the two positions
+    parallel: bool = True
+    gif: bool = True
+    output_dir: str = "outputs/experiment"  # the figure, the table, results.json
+    tracking: TrackingConfig = field(default_factory=lambda: TrackingConfig(experiment="bnash-experiments"))
+    ray: RayConfig = field(default_factory=RayConfig)
+
+
 def register_configs() -> None:
     """Register every schema under its name, for the ``defaults`` lists in ``conf/``."""
     cs = ConfigStore.instance()
@@ -157,3 +234,6 @@ def register_configs() -> None:
     cs.store(name="train_ppo_schema", node=PPOTrainConfig)
     cs.store(name="train_population_schema", node=PopulationConfig)
     cs.store(name="train_partners_schema", node=TrainPartnersConfig)
+    cs.store(name="evaluate_schema", node=EvaluateConfig)
+    cs.store(name="experiment_schema", node=ExperimentConfig)
+    cs.store(name="train_bc_schema", node=BCTrainConfig)

@@ -1,0 +1,188 @@
+"""The evaluation commands: one pairing (``bnash evaluate``) and the paper's experiments
+(``bnash experiment``), tracked in MLflow and summarised in a figure, a table and a JSON line.
+
+Experiment 1 pairs every agent with PPO_SP, experiment 2 with H_proxy. Each experiment is one
+MLflow parent run with a child run per (condition, agent).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import inspect
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import ray
+
+from bnash import tracking
+from bnash.config import EvaluateConfig, ExperimentConfig, PlayerConfig
+from bnash.env.layouts import load_layout
+from bnash.evaluate.figures import results_bar_chart
+from bnash.evaluate.harness import AgentSpec, PairingResult, evaluate_pairing
+from bnash.evaluate.parallel import ray_unit_runner
+from bnash.evaluate.report import format_table, log_pairing, pairing_metrics, write_pairing_artifacts
+from bnash.policies.base import Policy
+
+#: The paper's claims and Carroll et al.'s numbers (REFERENCE §3), printed beside the results.
+PAPER_CLAIMS = {
+    "exp2_h_proxy/without_human_data": "Bayes-Nash > 40% above PPO_SP and PPO_noop",
+    "exp2_h_proxy/with_human_data": "Bayes-Nash about 5% above PPO_BC",
+    "exp1_ppo_sp/without_human_data": "Bayes-Nash slightly above PPO_SP",
+    "exp1_ppo_sp/with_human_data": "",
+}
+CARROLL = {
+    ("exp1_ppo_sp", "PPO_SP"): "198.8 ± 4.1",
+    ("exp2_h_proxy", "PPO_SP"): "96.8 ± 5.3 / 111.2 ± 3.0",
+    ("exp2_h_proxy", "PPO_BC"): "156.4 ± 1.5 / 163.9 ± 1.6",
+}
+
+
+class EvaluationConfigError(ValueError):
+    """A bad evaluation config value, found before any episode runs."""
+
+
+def player_spec(cfg: PlayerConfig) -> AgentSpec:
+    """A :class:`AgentSpec` from a player config; a ``_target_`` class becomes a factory."""
+    if cfg._target_:
+        module_name, _, class_name = cfg._target_.rpartition(".")
+        try:
+            cls = getattr(importlib.import_module(module_name), class_name)
+        except (ImportError, AttributeError, ValueError) as err:
+            raise EvaluationConfigError(f"cannot import _target_ {cfg._target_!r}: {err}") from err
+        if not (inspect.isclass(cls) and issubclass(cls, Policy)):
+            raise EvaluationConfigError(f"_target_ {cfg._target_!r} is not a bnash Policy subclass")
+        params = dict(cfg.params)
+        takes_layout = "layout" in inspect.signature(cls).parameters
+
+        def factory(layout: str) -> Policy:
+            return cls(layout=layout, **params) if takes_layout else cls(**params)
+
+        return AgentSpec(name=cfg.name or class_name, factory=factory)
+    if cfg.kind == "bayes_nash":
+        return AgentSpec(name=cfg.name or "bayes_nash", bayes_nash=cfg.bayes_nash, types=list(cfg.types))
+    if cfg.kind != "policy":
+        raise EvaluationConfigError(f"player kind must be 'policy' or 'bayes_nash', got {cfg.kind!r}")
+    return AgentSpec(name=cfg.name or cfg.policy, policy=cfg.policy)
+
+
+def check_players(layout: str, players: list[AgentSpec], seeds: list[int], episodes_per_seed: int) -> None:
+    """Build every player once and check the counts: all errors come before any episode."""
+    load_layout(layout)
+    if not seeds:
+        raise EvaluationConfigError("seeds is empty: give at least one seed")
+    if episodes_per_seed < 2 or episodes_per_seed % 2:
+        raise EvaluationConfigError(
+            f"episodes_per_seed must be an even number >= 2 (half in each position), got {episodes_per_seed}"
+        )
+    for spec in players:
+        try:
+            spec.build(layout, 0)
+        except (ValueError, FileNotFoundError) as err:
+            raise EvaluationConfigError(f"{spec.name}: {err}") from err
+
+
+def _runner(parallel: bool) -> Callable[..., Any] | None:
+    if parallel and ray.is_initialized() and ray.cluster_resources().get("CPU", 1) > 1:
+        return ray_unit_runner()
+    return None
+
+
+def run_pairing(agent: AgentSpec, partner: AgentSpec, layout: str, seeds: list[int], episodes_per_seed: int,
+                horizon_steps: int, parallel: bool) -> PairingResult:
+    return evaluate_pairing(agent, partner, layout, seeds, episodes_per_seed // 2, horizon_steps, _runner(parallel))
+
+
+def evaluate_command(cfg: EvaluateConfig, log: Any = print) -> dict[str, Any]:
+    """``bnash evaluate``: checks, runs, logs and returns the summary of one pairing."""
+    agent, partner = player_spec(cfg.agent), player_spec(cfg.partner)
+    layout = load_layout(cfg.env.layout).name
+    params = {"config": dataclasses.asdict(cfg), "agent": agent.name, "partner": partner.name}
+    run_name = f"{agent.name}+{partner.name}"
+    start = time.time()
+    with tracking.run(cfg.tracking.experiment, run_name, params=params, root=cfg.tracking.root,
+                      tags={"kind": "evaluate", "layout": layout}) as run_id:
+        result = run_pairing(agent, partner, layout, cfg.seeds, cfg.episodes_per_seed, cfg.env.horizon_steps, cfg.parallel)
+        files = write_pairing_artifacts(result, Path(cfg.output_dir) / run_name, agent, partner, layout,
+                                        cfg.env.horizon_steps, cfg.gif)
+        log_pairing(run_id, result, files)
+    mean, stderr = result.summary()
+    log(f"{run_name} on {layout}: sparse return {mean:.1f} ± {stderr:.1f} over {len(cfg.seeds)} seeds"
+        f" ({cfg.episodes_per_seed} episodes each), {time.time() - start:.0f} s")
+    return {"agent": agent.name, "partner": partner.name, "mean": mean, "stderr": stderr, "run_id": run_id,
+            **{k: v for k, v in pairing_metrics(result).items() if k.startswith("bnash/")}}
+
+
+def experiment_command(cfg: ExperimentConfig, log: Any = print) -> dict[str, Any]:
+    """``bnash experiment``: every (experiment, condition, agent); returns the results dict."""
+    layout = load_layout(cfg.env.layout).name
+    partners = {name: player_spec(p) for name, p in cfg.partners.items()}
+    conditions = {c: [player_spec(a) for a in agents] for c, agents in cfg.conditions.items()}
+    if not partners or not conditions:
+        raise EvaluationConfigError("an experiment needs at least one partner and one condition")
+    check_players(layout, [*partners.values(), *(a for agents in conditions.values() for a in agents)],
+                  cfg.seeds, cfg.episodes_per_seed)
+    out_dir = Path(cfg.output_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results: dict[str, dict[str, dict[str, dict[str, float]]]] = {}
+    rows = []
+    start = time.time()
+    for exp_name, partner in partners.items():
+        params = {"config": dataclasses.asdict(cfg), "partner": partner.name}
+        with tracking.run(cfg.tracking.experiment, f"{cfg.name}/{exp_name}", params=params, root=cfg.tracking.root,
+                          tags={"kind": "experiment", "layout": layout}) as parent_id:
+            chart: dict[str, dict[str, tuple[float, float]]] = {}
+            for condition, agents in conditions.items():
+                for agent in agents:
+                    t0 = time.time()
+                    child_params = {"experiment": exp_name, "condition": condition, "agent": agent.name,
+                                    "partner": partner.name, "seeds": str(cfg.seeds),
+                                    "episodes_per_seed": cfg.episodes_per_seed}
+                    with tracking.run(cfg.tracking.experiment, f"{exp_name}/{condition}/{agent.name}",
+                                      params=child_params, root=cfg.tracking.root, parent_run_id=parent_id,
+                                      tags={"kind": "experiment_pairing", "condition": condition}) as run_id:
+                        result = run_pairing(agent, partner, layout, cfg.seeds, cfg.episodes_per_seed,
+                                             cfg.env.horizon_steps, cfg.parallel)
+                        files = write_pairing_artifacts(result, out_dir / exp_name / condition / agent.name, agent,
+                                                        partner, layout, cfg.env.horizon_steps, cfg.gif)
+                        log_pairing(run_id, result, files)
+                    mean, stderr = result.summary()
+                    chart.setdefault(condition, {})[agent.name] = (mean, stderr)
+                    diag = result.diagnostics_summary()
+                    entry = {"mean": mean, "stderr": stderr, **({"fallback_rate": diag["fallback_rate"]} if diag else {})}
+                    results.setdefault(exp_name, {}).setdefault(condition, {})[agent.name] = entry
+                    rows.append({
+                        "experiment": exp_name, "condition": condition, "agent": agent.name,
+                        "sparse return": f"{mean:.1f} ± {stderr:.1f}",
+                        "vs. best baseline": "",
+                        "fallback rate": f"{diag['fallback_rate']:.2%}" if diag else "",
+                        "Carroll et al.": CARROLL.get((exp_name, agent.name), ""),
+                    })
+                    log(f"{exp_name:>13} | {condition:>18} | {agent.name:>14} | {mean:6.1f} ± {stderr:4.1f}"
+                        f" | {time.time() - t0:5.0f} s")
+            figure = results_bar_chart(chart, out_dir / f"figure2_{exp_name}.png",
+                                       f"{exp_name}: agents paired with {partner.name} on {layout}")
+            tracking.log_artifact(parent_id, figure)
+    _fill_relative_gains(rows, results)
+    table = format_table(rows, ["experiment", "condition", "agent", "sparse return", "vs. best baseline",
+                                "fallback rate", "Carroll et al."])
+    claims = "\n".join(f"- {k}: {v}" for k, v in PAPER_CLAIMS.items() if v)
+    (out_dir / "results_table.md").write_text(f"{table}\n\nPaper's claims:\n{claims}\n")
+    (out_dir / "results.json").write_text(json.dumps(results, indent=2))
+    log("\n" + table + "\n\nPaper's claims:\n" + claims)
+    log(f"figures and table in {out_dir} ({time.time() - start:.0f} s)")
+    return results
+
+
+def _fill_relative_gains(rows: list[dict[str, Any]], results: dict[str, Any]) -> None:
+    """Bayes-Nash's gain over the best non-Bayes-Nash agent of its condition, in percent."""
+    for row in rows:
+        if "bayes" not in row["agent"].lower():
+            continue
+        others = [v["mean"] for a, v in results[row["experiment"]][row["condition"]].items() if "bayes" not in a.lower()]
+        if others and max(others) > 0:
+            mine = results[row["experiment"]][row["condition"]][row["agent"]]["mean"]
+            row["vs. best baseline"] = f"{100 * (mine / max(others) - 1):+.0f}%"

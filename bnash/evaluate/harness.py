@@ -1,0 +1,163 @@
+"""Evaluation of one pairing: an agent with a partner, over seeds and both player positions.
+
+Episodes are grouped in *units*, one per (seed, position): a unit builds fresh policies (model
+seed = the seed where such a model is shipped, else 0), plays its episodes as one batch in the
+simulator with a generator seeded by (seed, position), and returns per-episode returns plus the
+Bayes-Nash diagnostics. Units are independent, so results do not depend on how many workers run
+them (:mod:`bnash.evaluate.parallel` runs them on Ray).
+
+Statistics follow the paper: per-seed mean over that seed's episodes (both positions), then mean
+± standard error across seeds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from bnash.bayes_nash.agent import BayesNashAgent, BayesNashSettings
+from bnash.bayes_nash.types import TypeSpec, load_types
+from bnash.env.layouts import load_layout
+from bnash.evaluate.rollout import mean_and_stderr, play_episodes
+from bnash.policies.base import Policy
+from bnash.policies.registry import resolve_policy, shipped_path
+
+POSITIONS = ("agent_first", "agent_second")  # the agent in seat 0, or in seat 1
+
+
+@dataclass
+class AgentSpec:
+    """Who plays: a policy spec (``bnash.policies.registry``), or the Bayes-Nash agent.
+
+    Attributes:
+        name: label in results and MLflow.
+        policy: a policy spec; ignored when ``bayes_nash`` is set.
+        bayes_nash: the agent's settings, or None for a plain policy.
+        types: the Bayes-Nash type set: default type names or :class:`TypeSpec` dicts.
+        factory: a ready-made constructor ``layout -> Policy`` (e.g. a user class built by Hydra).
+    """
+
+    name: str
+    policy: str = "ppo_sp"
+    bayes_nash: BayesNashSettings | None = None
+    types: list[Any] = field(default_factory=list)
+    factory: Callable[[str], Policy] | None = None
+
+    def build(self, layout: str, model_seed: int) -> Policy:
+        if self.factory is not None:
+            policy = self.factory(layout)
+        elif self.bayes_nash is not None:
+            specs = [t if isinstance(t, str | TypeSpec) else TypeSpec(**t) for t in self.types]
+            policy = BayesNashAgent(load_types(specs, layout, model_seed), self.bayes_nash, layout, name=self.name)
+        else:
+            policy = resolve_policy(self.policy, layout, model_seed)
+        policy.check_layout(layout)
+        return policy
+
+
+def model_seed_for(spec: AgentSpec, layout: str, seed: int) -> int:
+    """The training seed of the models a unit with ``seed`` uses: ``seed`` if shipped, else 0."""
+    names = [spec.policy] if spec.bayes_nash is None else [
+        t if isinstance(t, str) else (t.robot if isinstance(t, TypeSpec) else t["robot"]) for t in spec.types
+    ]
+    ok = all(shipped_path(n, layout, seed).is_file() for n in names if isinstance(n, str))
+    return seed if ok else 0
+
+
+@dataclass(frozen=True)
+class UnitResult:
+    """One (seed, position) unit: its episodes' returns and diagnostics."""
+
+    seed: int
+    position: str
+    sparse_returns: list[float]
+    diagnostics: list[dict[str, Any]]
+    states: list[Any] | None = None
+
+
+def run_unit(
+    agent: AgentSpec,
+    partner: AgentSpec,
+    layout_name: str,
+    seed: int,
+    position: str,
+    num_episodes: int,
+    horizon_steps: int,
+    keep_states: bool = False,
+) -> UnitResult:
+    """Play ``num_episodes`` episodes of ``agent`` with ``partner`` in ``position``."""
+    layout = load_layout(layout_name)
+    robot = agent.build(layout.name, model_seed_for(agent, layout.name, seed))
+    other = partner.build(layout.name, model_seed_for(partner, layout.name, seed))
+    rng = np.random.default_rng([seed, POSITIONS.index(position)])
+    seat0, seat1 = (robot, other) if position == "agent_first" else (other, robot)
+    batch = play_episodes(layout, seat0, seat1, num_episodes, rng, horizon_steps, keep_states=keep_states)
+    diagnostics = []
+    if isinstance(robot, BayesNashAgent):
+        diagnostics = [robot.diagnostics(g) for g in range(num_episodes)]
+    return UnitResult(seed, position, batch.sparse_return.astype(float).tolist(), diagnostics, batch.states)
+
+
+@dataclass(frozen=True)
+class PairingResult:
+    """All units of a pairing, with the paper's statistics."""
+
+    agent: str
+    partner: str
+    units: list[UnitResult]
+
+    def per_seed_means(self) -> dict[int, float]:
+        seeds = sorted({u.seed for u in self.units})
+        return {s: float(np.mean([r for u in self.units if u.seed == s for r in u.sparse_returns])) for s in seeds}
+
+    def summary(self) -> tuple[float, float]:
+        """Mean ± standard error across seeds of the per-seed means."""
+        return mean_and_stderr(np.array(list(self.per_seed_means().values())))
+
+    def by_position(self) -> dict[str, tuple[float, float]]:
+        out = {}
+        for position in POSITIONS:
+            means = [np.mean(u.sparse_returns) for u in self.units if u.position == position]
+            if means:
+                out[position] = mean_and_stderr(np.array(means))
+        return out
+
+    def diagnostics_summary(self) -> dict[str, float]:
+        """Bayes-Nash diagnostics averaged over episodes (empty for other agents)."""
+        diags = [d for u in self.units for d in u.diagnostics]
+        if not diags:
+            return {}
+        out = {
+            "fallback_rate": float(np.mean([d["fallback_rate"] for d in diags])),
+            "mean_num_equilibria": float(np.mean([d["mean_num_equilibria"] for d in diags])),
+            "mean_num_pareto": float(np.mean([d["mean_num_pareto"] for d in diags])),
+            "decision_ms_median": float(np.median([d["decision_ms_median"] for d in diags])),
+        }
+        for name in diags[0]["chosen_type_share"]:
+            out[f"chosen_type_share/{name}"] = float(np.mean([d["chosen_type_share"][name] for d in diags]))
+        return out
+
+
+def units_of(seeds: Sequence[int], positions: Sequence[str] = POSITIONS) -> list[tuple[int, str]]:
+    return [(s, p) for s in seeds for p in positions]
+
+
+def evaluate_pairing(
+    agent: AgentSpec,
+    partner: AgentSpec,
+    layout: str,
+    seeds: Sequence[int],
+    episodes_per_unit: int,
+    horizon_steps: int,
+    run_units: Callable[..., list[UnitResult]] | None = None,
+) -> PairingResult:
+    """Evaluate a pairing over every (seed, position) unit; ``run_units`` may run them in parallel."""
+    todo = units_of(seeds)
+    if run_units is None:
+        units = [run_unit(agent, partner, layout, s, p, episodes_per_unit, horizon_steps) for s, p in todo]
+    else:
+        units = run_units(agent, partner, layout, todo, episodes_per_unit, horizon_steps)
+    return PairingResult(agent.name, partner.name, units)

@@ -1,0 +1,73 @@
+"""Turning evaluation results into MLflow runs, files and a printed table.
+
+Metric names: ``eval/sparse_return`` (mean across seeds), ``eval/sparse_return_stderr``,
+``eval/sparse_return/<position>``, ``eval/seed<k>/sparse_return``, and for the Bayes-Nash agent
+``bnash/fallback_rate``, ``bnash/mean_num_equilibria``, ``bnash/mean_num_pareto``,
+``bnash/decision_ms_median``, ``bnash/chosen_type_share/<type>``, ``bnash/final_belief/<type>``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bnash import tracking
+from bnash.env.layouts import load_layout
+from bnash.env.render import episode_gif
+from bnash.evaluate.figures import belief_trace_png
+from bnash.evaluate.harness import AgentSpec, PairingResult, run_unit
+
+
+def pairing_metrics(result: PairingResult) -> dict[str, float]:
+    mean, stderr = result.summary()
+    metrics = {"eval/sparse_return": mean, "eval/sparse_return_stderr": stderr}
+    for position, (m, _) in result.by_position().items():
+        metrics[f"eval/sparse_return/{position}"] = m
+    for seed, m in result.per_seed_means().items():
+        metrics[f"eval/seed{seed}/sparse_return"] = m
+    metrics.update({f"bnash/{k}": v for k, v in result.diagnostics_summary().items()})
+    diags = [d for u in result.units for d in u.diagnostics]
+    if diags:
+        final = np.mean([d["belief_trace"][-1] for d in diags], axis=0)
+        for name, value in zip(diags[0]["type_names"], final, strict=True):
+            metrics[f"bnash/final_belief/{name}"] = float(value)
+    return metrics
+
+
+def write_pairing_artifacts(result: PairingResult, out_dir: Path, agent: AgentSpec, partner: AgentSpec,
+                            layout: str, horizon_steps: int, gif: bool) -> list[Path]:
+    """Per-episode returns (JSON), belief traces (PNG + .npy) and one episode GIF."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = []
+    returns = {f"seed{u.seed}/{u.position}": u.sparse_returns for u in result.units}
+    (out_dir / "episode_returns.json").write_text(json.dumps(returns, indent=1))
+    files.append(out_dir / "episode_returns.json")
+    diags = [(u, d) for u in result.units for d in u.diagnostics]
+    if diags:
+        unit, first = diags[0]
+        np.save(out_dir / "belief_trace.npy", first["belief_trace"])
+        files.append(out_dir / "belief_trace.npy")
+        files.append(belief_trace_png(first["belief_trace"], first["type_names"], out_dir / "belief_trace.png",
+                                      f"{result.agent} with {result.partner}: seed {unit.seed}, {unit.position}"))
+    if gif:
+        seed, position = result.units[0].seed, result.units[0].position
+        one = run_unit(agent, partner, layout, seed, position, 1, horizon_steps, keep_states=True)
+        assert one.states is not None
+        files.append(episode_gif(load_layout(layout), one.states, out_dir / "episode.gif", fps=8))
+    return files
+
+
+def log_pairing(run_id: str, result: PairingResult, files: list[Path]) -> None:
+    tracking.log_metrics(run_id, pairing_metrics(result), step=0)
+    for f in files:
+        tracking.log_artifact(run_id, f)
+
+
+def format_table(rows: list[dict[str, Any]], columns: list[str]) -> str:
+    """A Markdown table of ``rows`` (dicts) in ``columns`` order."""
+    lines = ["| " + " | ".join(columns) + " |", "| " + " | ".join("---" for _ in columns) + " |"]
+    lines += ["| " + " | ".join(str(r.get(c, "")) for c in columns) + " |" for r in rows]
+    return "\n".join(lines)

@@ -1,0 +1,23 @@
+# bnash evaluate: one agent with one partner, episodes_per_seed episodes per seed (half in each
+# player position). Agent and partner take any policy spec, kind=bayes_nash, or a user's
+# class: partner._target_=my_pkg.MyPartner.
+defaults:
+  - evaluate_schema
+  - env: cramped_room
+  - override hydra/job_logging: none
+  - override hydra/hydra_logging: none
+  - _self_
+
+agent:
+  name: bayes_nash
+  kind: bayes_nash
+  types: [ppo_sp, ppo_noop0.75]
+partner:
+  name: h_proxy
+  policy: h_proxy
+
+hydra:
+  run:
+    dir: outputs/evaluate/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/evaluate/${now:%Y-%m-%d_%H-%M-%S}

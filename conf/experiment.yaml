@@ -1,0 +1,18 @@
+# bnash experiment: the paper's experiments 1 (partner PPO_SP) and 2 (partner H_proxy), both
+# conditions (without / with human data), on the shipped models. `experiment=smoke` for a quick run.
+defaults:
+  - experiment_schema
+  - env: cramped_room
+  - experiment: paper
+  - override hydra/job_logging: none
+  - override hydra/hydra_logging: none
+  - _self_
+
+seeds: [0, 1, 2, 3, 4]
+episodes_per_seed: 10
+
+hydra:
+  run:
+    dir: outputs/experiment/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/experiment/${now:%Y-%m-%d_%H-%M-%S}

@@ -1,0 +1,8 @@
+# @package _global_
+# A smoke version of the paper's experiments: short episodes, one seed, small games.
+name: smoke
+seeds: [0]
+episodes_per_seed: 2
+gif: false
+env:
+  horizon_steps: 40
