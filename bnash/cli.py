@@ -161,8 +161,15 @@ def evaluate(cfg: DictConfig) -> None:
     assert isinstance(conf, EvaluateConfig)
     _fail_fast("evaluate", lambda: check_players(
         conf.env.layout, [player_spec(conf.agent), player_spec(conf.partner)], conf.seeds, conf.episodes_per_seed))
-    with ray_session(conf.ray) if conf.parallel else contextlib.nullcontext():
-        summary = evaluate_command(conf)
+    from hydra.core.hydra_config import HydraConfig
+
+    from bnash import sweeps
+
+    hydra_cfg = HydraConfig.get()
+    in_sweep = hydra_cfg.mode is not None and hydra_cfg.mode.name == "MULTIRUN"
+    job_key = hydra_cfg.job.override_dirname if in_sweep else None
+    with ray_session(conf.ray) if conf.parallel and not in_sweep else contextlib.nullcontext():
+        summary = evaluate_command(conf, job_key=job_key, parent_run_id=sweeps.parent_run_id())
     print(json.dumps(summary))
 
 

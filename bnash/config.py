@@ -196,8 +196,8 @@ class EvaluateConfig:
     """``bnash evaluate``: one agent with one partner, N episodes per seed in both positions."""
 
     env: EnvConfig = field(default_factory=EnvConfig)
-    agent: PlayerConfig = field(default_factory=lambda: PlayerConfig(name="bayes_nash", kind="bayes_nash"))
-    partner: PlayerConfig = field(default_factory=lambda: PlayerConfig(name="h_proxy", policy="h_proxy"))
+    agent: PlayerConfig = field(default_factory=lambda: PlayerConfig(kind="bayes_nash"))
+    partner: PlayerConfig = field(default_factory=lambda: PlayerConfig(policy="h_proxy"))
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])  # episode seeds (and model seeds where shipped)
     episodes_per_seed: int = 10  # episodes per seed, split evenly over the two positions
     parallel: bool = True  # run the (seed, position) units as Ray tasks when Ray has more than one CPU

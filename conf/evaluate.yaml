@@ -9,11 +9,9 @@ defaults:
   - _self_
 
 agent:
-  name: bayes_nash
   kind: bayes_nash
   types: [ppo_sp, ppo_noop0.75]
 partner:
-  name: h_proxy
   policy: h_proxy
 
 hydra:

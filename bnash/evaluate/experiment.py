@@ -18,7 +18,7 @@ from typing import Any
 
 import ray
 
-from bnash import tracking
+from bnash import sweeps, tracking
 from bnash.config import EvaluateConfig, ExperimentConfig, PlayerConfig
 from bnash.env.layouts import load_layout
 from bnash.evaluate.figures import results_bar_chart
@@ -96,17 +96,28 @@ def run_pairing(agent: AgentSpec, partner: AgentSpec, layout: str, seeds: list[i
     return evaluate_pairing(agent, partner, layout, seeds, episodes_per_seed // 2, horizon_steps, _runner(parallel))
 
 
-def evaluate_command(cfg: EvaluateConfig, log: Any = print) -> dict[str, Any]:
-    """``bnash evaluate``: checks, runs, logs and returns the summary of one pairing."""
+def evaluate_command(cfg: EvaluateConfig, log: Any = print, job_key: str | None = None,
+                     parent_run_id: str | None = None) -> dict[str, Any]:
+    """``bnash evaluate``: runs, logs and returns the summary of one pairing.
+
+    In a sweep, ``job_key`` (the job's overrides) tags the run and ``parent_run_id`` is the
+    sweep's run; with ``skip_finished`` a job whose run already FINISHED is skipped.
+    """
     agent, partner = player_spec(cfg.agent), player_spec(cfg.partner)
     layout = load_layout(cfg.env.layout).name
     params = {"config": dataclasses.asdict(cfg), "agent": agent.name, "partner": partner.name}
-    run_name = f"{agent.name}+{partner.name}"
+    run_name = f"{agent.name}+{partner.name}" + (f" [{job_key}]" if job_key else "")
+    if cfg.skip_finished and job_key:
+        done = sweeps.finished_job(cfg.tracking.experiment, job_key, cfg.tracking.root)
+        if done:
+            log(f"skipping {run_name}: run {done} already FINISHED")
+            return {"agent": agent.name, "partner": partner.name, "skipped": True, "run_id": done}
+    tags = {"kind": "evaluate", "layout": layout, **({sweeps.JOB_KEY_TAG: job_key} if job_key else {})}
     start = time.time()
-    with tracking.run(cfg.tracking.experiment, run_name, params=params, root=cfg.tracking.root,
-                      tags={"kind": "evaluate", "layout": layout}) as run_id:
+    with tracking.run(cfg.tracking.experiment, run_name, params=params, root=cfg.tracking.root, tags=tags,
+                      parent_run_id=parent_run_id) as run_id:
         result = run_pairing(agent, partner, layout, cfg.seeds, cfg.episodes_per_seed, cfg.env.horizon_steps, cfg.parallel)
-        files = write_pairing_artifacts(result, Path(cfg.output_dir) / run_name, agent, partner, layout,
+        files = write_pairing_artifacts(result, Path(cfg.output_dir) / run_id, agent, partner, layout,
                                         cfg.env.horizon_steps, cfg.gif)
         log_pairing(run_id, result, files)
     mean, stderr = result.summary()

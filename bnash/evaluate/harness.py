@@ -50,6 +50,7 @@ class AgentSpec:
         if self.factory is not None:
             policy = self.factory(layout)
         elif self.bayes_nash is not None:
+            self.bayes_nash.check()  # bad numbers are named before any model is loaded
             specs = [t if isinstance(t, str | TypeSpec) else TypeSpec(**t) for t in self.types]
             policy = BayesNashAgent(load_types(specs, layout, model_seed), self.bayes_nash, layout, name=self.name)
         else:

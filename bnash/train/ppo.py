@@ -356,7 +356,8 @@ def train_ppo(cfg: PPOTrainConfig, parent_run_id: str | None = None, log: Any = 
                 metrics["train/env_steps_per_s"] = steps_this_iter / max(dt, 1e-9)
                 metrics["train/env_steps"] = float(env_steps)
                 tracking.log_metrics(run_id, metrics, step=env_steps)
-                history.append({"env_steps": float(env_steps), **metrics})
+                elapsed = float(saved.get("elapsed_s", 0.0)) + time.time() - start
+                history.append({"env_steps": float(env_steps), "elapsed_s": elapsed, **metrics})
                 rate = (env_steps - start_steps) / max(time.time() - start, 1e-9)
                 eta = (cfg.train.total_env_steps - env_steps) / rate if rate > 0 else float("inf")
                 log(
@@ -365,7 +366,7 @@ def train_ppo(cfg: PPOTrainConfig, parent_run_id: str | None = None, log: Any = 
                     f" | shaping {factor:.2f} | {metrics['train/env_steps_per_s']:5.0f} steps/s | ETA {_format_eta(eta)}"
                 )
                 if iteration % cfg.checkpoint_every_iterations == 0 or env_steps >= cfg.train.total_env_steps:
-                    _checkpoint(algo, cfg, run_dir, iteration, env_steps, history, run_id)
+                    _checkpoint(algo, cfg, run_dir, iteration, env_steps, history, run_id, elapsed)
             policy = export_policy(algo, cfg, run_dir / "policy.pt", env_steps, cfg.name)
             partner = partner_policy(cfg) or policy
             episodes = play_episodes(
@@ -396,7 +397,7 @@ def train_ppo(cfg: PPOTrainConfig, parent_run_id: str | None = None, log: Any = 
 
 
 def _checkpoint(algo: Any, cfg: PPOTrainConfig, run_dir: Path, iteration: int, env_steps: int,
-                history: list[dict[str, float]], run_id: str) -> None:
+                history: list[dict[str, float]], run_id: str, elapsed_s: float) -> None:
     tmp = run_dir / "checkpoint.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     algo.save_to_path(str(tmp.resolve()))
@@ -406,6 +407,7 @@ def _checkpoint(algo: Any, cfg: PPOTrainConfig, run_dir: Path, iteration: int, e
         "iteration": iteration,
         "env_steps": env_steps,
         "mlflow_run_id": run_id,
+        "elapsed_s": elapsed_s,
         "history": history,
         "net_spec": net_spec(cfg).to_dict(),
         "layout": load_layout(cfg.env.layout).name,

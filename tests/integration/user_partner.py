@@ -1,0 +1,25 @@
+"""A user's own partner class, named by import path in the evaluation tests."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bnash.env import constants as C
+from bnash.policies.base import Policy
+
+
+class AlwaysInteract(Policy):
+    """Presses INTERACT every step; counts its calls so a test can see it really played."""
+
+    name = "always_interact"
+    calls = 0
+
+    def __init__(self, layout: str, bias: float = 1.0) -> None:
+        self.layout_name = layout
+        self.bias = bias
+
+    def action_probs(self, state, seat):
+        type(self).calls += 1
+        probs = np.zeros((state.num_games, C.NUM_ACTIONS))
+        probs[:, C.INTERACT] = self.bias
+        return probs / probs.sum(axis=1, keepdims=True)
