@@ -111,7 +111,8 @@ def learning_figures() -> dict[str, Any]:
     out["ppo_sp_self_play"] = {"mean": mean, "stderr": stderr, "env_steps": sp.metadata.get("env_steps")}  # type: ignore[attr-defined]
     history_file = f"runs/ppo_sp/{LAYOUT}/seed0/history.json"
     if os.path.isfile(history_file):
-        history = json.load(open(history_file))
+        with open(history_file) as f:
+            history = json.load(f)
         first = next((h for h in history if h["train/sparse_return"] >= 200), None)
         out["ppo_sp_training"] = {
             "env_steps": history[-1]["env_steps"],

@@ -82,7 +82,7 @@ def flatten(config: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
     return flat
 
 
-class _Terminated(Exception):
+class _TerminatedError(Exception):
     """SIGTERM arrived: unwind so the run is marked FAILED."""
 
 
@@ -92,7 +92,7 @@ def _sigterm_raises() -> Iterator[None]:
         previous = signal.getsignal(signal.SIGTERM)
 
         def handler(signum: int, frame: Any) -> None:
-            raise _Terminated(f"terminated by signal {signum}")
+            raise _TerminatedError(f"terminated by signal {signum}")
 
         signal.signal(signal.SIGTERM, handler)
     except ValueError:  # not the main thread (a Ray worker): Ray handles termination there

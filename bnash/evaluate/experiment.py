@@ -58,8 +58,10 @@ def player_spec(cfg: PlayerConfig) -> AgentSpec:
         params = dict(cfg.params)
         takes_layout = "layout" in inspect.signature(cls).parameters
 
+        make: Any = cls  # a user class: its constructor is known only at run time
+
         def factory(layout: str) -> Policy:
-            return cls(layout=layout, **params) if takes_layout else cls(**params)
+            return make(layout=layout, **params) if takes_layout else make(**params)
 
         return AgentSpec(name=cfg.name or class_name, factory=factory)
     if cfg.kind == "bayes_nash":

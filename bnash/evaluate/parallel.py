@@ -3,14 +3,14 @@ so the results are the same with one worker or many."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import ray
 
 from bnash.evaluate.harness import AgentSpec, UnitResult, run_unit
 
 
-def ray_unit_runner(num_cpus_per_unit: float = 1.0):  # type: ignore[no-untyped-def]
+def ray_unit_runner(num_cpus_per_unit: float = 1.0) -> Callable[..., list[UnitResult]]:
     """A ``run_units`` callable for :func:`bnash.evaluate.harness.evaluate_pairing` that fans out
     the (seed, position) units over Ray. Ray must be initialised."""
     task = ray.remote(num_cpus=num_cpus_per_unit, max_retries=0)(run_unit)

@@ -18,6 +18,7 @@ import importlib
 import inspect
 import re
 from pathlib import Path
+from typing import Any
 
 from bnash.policies.artifact import load_policy
 from bnash.policies.base import NoopPartner, Policy, StayPolicy, UniformRandomPolicy
@@ -101,7 +102,8 @@ def _import_policy(path: str, layout: str) -> Policy:
     if not (inspect.isclass(cls) and issubclass(cls, Policy)):
         raise UnknownPolicyError(f"{path!r} is not a bnash Policy subclass (bnash.policies.base.Policy)")
     params = inspect.signature(cls).parameters
-    policy = cls(layout=layout) if "layout" in params else cls()
+    make: Any = cls  # a user class: its constructor is known only at run time
+    policy = make(layout=layout) if "layout" in params else make()
     if getattr(policy, "name", "policy") == "policy":
         policy.name = class_name
     return policy

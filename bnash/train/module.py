@@ -9,7 +9,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import torch
 from ray.rllib.core.columns import Columns
@@ -25,7 +25,8 @@ class BnashPPOModule(TorchRLModule, ValueFunctionAPI):
     """PPO module. ``model_config``: ``{"net_spec": NetSpec.to_dict()}``."""
 
     def setup(self) -> None:
-        self.net = PolicyNet(NetSpec.from_dict(self.model_config["net_spec"]))
+        config = cast(dict[str, Any], self.model_config)  # bnash always passes a dict
+        self.net = PolicyNet(NetSpec.from_dict(config["net_spec"]))
 
     def _forward(self, batch: dict[str, Any], **kwargs: Any) -> dict[str, Any]:
         return {Columns.ACTION_DIST_INPUTS: self.net.logits(batch[Columns.OBS])}
@@ -41,8 +42,9 @@ class FrozenPartnerModule(TorchRLModule):
     """
 
     def setup(self) -> None:
-        path = self.model_config.get("policy_path")
-        self.noop_prob = float(self.model_config.get("noop_prob", 0.0))
+        config = cast(dict[str, Any], self.model_config)  # bnash always passes a dict
+        path = config.get("policy_path")
+        self.noop_prob = float(config.get("noop_prob", 0.0))
         self.base = load_policy(path).net if path else None
         if self.base is not None:
             self.base.requires_grad_(False)

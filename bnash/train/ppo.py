@@ -11,6 +11,7 @@ shuffled per episode, so the learner plays both start positions.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -110,10 +111,10 @@ def build_rllib_config(cfg: PPOTrainConfig, partner_path: str | None, init_from:
         .env_runners(
             num_env_runners=p.num_env_runners,
             num_envs_per_env_runner=p.num_envs_per_env_runner,
-            num_cpus_per_env_runner=p.num_cpus_per_env_runner,
+            num_cpus_per_env_runner=p.num_cpus_per_env_runner,  # type: ignore[arg-type]  # Ray takes fractions
             rollout_fragment_length="auto",
         )
-        .multi_agent(policies=set(modules), policy_mapping_fn=mapping, policies_to_train=to_train)
+        .multi_agent(policies=set(modules), policy_mapping_fn=mapping, policies_to_train=to_train)  # type: ignore[arg-type]
         .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs=modules))
         .training(
             lr=p.lr,
@@ -123,7 +124,7 @@ def build_rllib_config(cfg: PPOTrainConfig, partner_path: str | None, init_from:
             grad_clip=p.grad_clip,
             vf_loss_coeff=p.vf_loss_coeff,
             vf_clip_param=p.vf_clip_param,
-            entropy_coeff=entropy_schedule,
+            entropy_coeff=entropy_schedule,  # type: ignore[arg-type]  # RLlib takes a piecewise schedule
             kl_coeff=p.kl_coeff,
             train_batch_size_per_learner=p.train_batch_size,
             minibatch_size=p.minibatch_size,
@@ -277,7 +278,8 @@ def check_config(cfg: PPOTrainConfig) -> None:
         raise TrainingError(f"train.num_env_runners must be >= 0, got {cfg.train.num_env_runners}")
     if cfg.train.minibatch_size > cfg.train.train_batch_size:
         raise TrainingError(
-            f"train.minibatch_size ({cfg.train.minibatch_size}) must not exceed train.train_batch_size ({cfg.train.train_batch_size})"
+            f"train.minibatch_size ({cfg.train.minibatch_size}) must not exceed"
+            f" train.train_batch_size ({cfg.train.train_batch_size})"
         )
     if cfg.env.observation not in ("features", "grid"):
         raise TrainingError(f"env.observation must be 'features' or 'grid', got {cfg.env.observation!r}")
@@ -300,7 +302,8 @@ def check_config(cfg: PPOTrainConfig) -> None:
         if saved.get("net_spec") != net_spec(cfg).to_dict() or saved.get("layout") != load_layout(cfg.env.layout).name:
             raise TrainingError(
                 f"checkpoint in {cfg.run_dir} is incompatible: it was trained for layout {saved.get('layout')!r} with"
-                f" network {saved.get('net_spec')}, this run asks for {load_layout(cfg.env.layout).name!r} with {net_spec(cfg).to_dict()}"
+                f" network {saved.get('net_spec')}, this run asks for {load_layout(cfg.env.layout).name!r}"
+                f" with {net_spec(cfg).to_dict()}"
             )
         if not (Path(cfg.run_dir) / "checkpoint").is_dir():
             raise TrainingError(f"resume=true but the checkpoint folder {Path(cfg.run_dir) / 'checkpoint'} is missing")
@@ -343,7 +346,8 @@ def train_ppo(cfg: PPOTrainConfig, parent_run_id: str | None = None, log: Any = 
             start, start_steps = time.time(), env_steps
             while env_steps < cfg.train.total_env_steps:
                 factor = shaping_factor(cfg, env_steps)
-                algo.env_runner_group.foreach_env_runner(lambda r, f=factor: set_shaping_factor_on_runner(r, f))
+                assert algo.env_runner_group is not None
+                algo.env_runner_group.foreach_env_runner(functools.partial(set_shaping_factor_on_runner, value=factor))
                 t0 = time.time()
                 result = algo.train()
                 iteration += 1
@@ -374,7 +378,8 @@ def train_ppo(cfg: PPOTrainConfig, parent_run_id: str | None = None, log: Any = 
             )
             mean, stderr = mean_and_stderr(episodes.sparse_return)
             tracking.log_metrics(run_id, {"eval/sparse_return": mean, "eval/sparse_return_stderr": stderr}, step=env_steps)
-            log(f"[{cfg.name}] eval with its training partner: sparse return {mean:.1f} ± {stderr:.1f} ({cfg.eval_episodes} episodes)")
+            log(f"[{cfg.name}] eval with its training partner: sparse return {mean:.1f} ± {stderr:.1f}"
+                f" ({cfg.eval_episodes} episodes)")
             tracking.log_artifact(run_id, run_dir / "policy.pt", "policy")
             curve = learning_curve_png(history, run_dir / "learning_curve.png", f"{cfg.name} on {cfg.env.layout}")
             tracking.log_artifact(run_id, curve, "plots")

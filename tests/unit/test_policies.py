@@ -64,7 +64,7 @@ def test_artifact_errors_name_the_file(tmp_path: Path, policy_file: Path) -> Non
         load_policy(tmp_path / "none.pt")
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"garbage")
-    with pytest.raises(PolicyArtifactError, match="bad.pt' is corrupt"):
+    with pytest.raises(PolicyArtifactError, match=r"bad\.pt' is corrupt"):
         load_policy(bad)
     other = tmp_path / "other.pt"
     torch.save({"format": "something-else"}, other)
