@@ -2,11 +2,11 @@
 # conditions (without / with human data), on the shipped models. `experiment=smoke` for a quick run.
 defaults:
   - experiment_schema
+  - _self_               # first, so that an experiment file (e.g. smoke) can change the budgets
   - env: cramped_room
   - experiment: paper
   - override hydra/job_logging: none
   - override hydra/hydra_logging: none
-  - _self_
 
 seeds: [0, 1, 2, 3, 4]
 episodes_per_seed: 10

@@ -30,6 +30,9 @@ def ray_session(cfg: RayConfig, torch_threads: int = 1) -> Iterator[None]:
     if cfg.address is not None:
         kwargs["address"] = cfg.address
     else:
+        # "local" always starts a fresh instance; without it ray.init() would join whatever
+        # $RAY_ADDRESS or the last `ray start` on this machine points at.
+        kwargs["address"] = "local"
         kwargs["num_cpus"] = cfg.num_cpus
         if cfg.temp_dir is not None:
             kwargs["_temp_dir"] = os.path.abspath(cfg.temp_dir)

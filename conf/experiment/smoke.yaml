@@ -1,4 +1,8 @@
 # @package _global_
+defaults:
+  - paper
+  - _self_
+
 # A smoke version of the paper's experiments: short episodes, one seed, small games.
 name: smoke
 seeds: [0]

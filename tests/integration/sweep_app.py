@@ -1,8 +1,9 @@
 """A tiny Hydra app for the Ray launcher tests: each job writes result.json into its job folder.
 
 Run as ``python tests/integration/sweep_app.py --multirun hydra/launcher=bnash_ray x=1,2 fail=false,true``.
-A job with ``fail=true`` raises before writing anything; the others record their overrides and
-where they ran (process, Ray node, the worker's OMP_NUM_THREADS).
+A job with ``fail=true`` raises before writing anything, one with ``crash=true`` kills its own
+process; the others record their overrides and where they ran (process, Ray node, the worker's
+OMP_NUM_THREADS).
 """
 
 from __future__ import annotations
@@ -24,7 +25,9 @@ class JobFailedOnPurposeError(RuntimeError):
 
 
 def run(cfg: DictConfig) -> int:
-    """The job: fail on request, else write the result file and return 10 * x."""
+    """The job: fail or crash on request, else write the result file and return 10 * x."""
+    if cfg.crash:
+        os._exit(3)
     if cfg.fail:
         raise JobFailedOnPurposeError(f"job x={cfg.x} asked to fail")
     time.sleep(cfg.sleep_s)

@@ -23,3 +23,14 @@ class AlwaysInteract(Policy):
         probs = np.zeros((state.num_games, C.NUM_ACTIONS))
         probs[:, C.INTERACT] = self.bias
         return probs / probs.sum(axis=1, keepdims=True)
+
+
+class Exploding(AlwaysInteract):
+    """Raises partway through an episode: a sweep job that fails."""
+
+    name = "exploding"
+
+    def action_probs(self, state, seat):
+        if state.timestep[0] >= 5:
+            raise RuntimeError("this partner explodes at step 5")
+        return super().action_probs(state, seat)

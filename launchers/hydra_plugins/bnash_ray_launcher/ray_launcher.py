@@ -1,0 +1,257 @@
+"""A Hydra launcher that runs each multirun job as a Ray task, on a local Ray or on a cluster.
+
+``hydra/launcher=bnash_ray`` starts a local Ray with ``num_cpus`` (or joins the cluster at
+``address``), ships every job's composed config to a Ray task that runs it through Hydra's own
+``run_job``, exactly as ``BasicLauncher`` does in-process, and hands the ``JobReturn``s back in
+sweep order. A job that raises comes back FAILED without stopping the others; Hydra's sweeper
+then re-raises the first failure once the whole batch has finished.
+
+Ray is imported inside the launcher only: Hydra imports this module at every start-up, when it
+scans ``hydra_plugins`` for plugins. No ``from __future__ import annotations`` here: Hydra's scanner
+runs the module before registering it in ``sys.modules``, and ``dataclasses`` then fails on string
+annotations.
+"""
+
+import copy
+import logging
+import os
+import traceback
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from hydra.core.singleton import Singleton
+from hydra.core.utils import JobReturn, JobStatus, configure_log, filter_overrides, run_job, setup_globals
+from hydra.plugins.launcher import Launcher
+from hydra.types import HydraContext, TaskFunction
+from omegaconf import DictConfig, OmegaConf, open_dict, read_write
+
+log = logging.getLogger(__name__)
+
+# A job whose worker process dies (OOM, node lost) is not re-run: a sweep job has side effects
+# (runs, files, MLflow entries), and a silent second run would duplicate them.
+_MAX_RETRIES = 0
+_FORWARDED_PREFIX = "BNASH_"
+
+
+@dataclass
+class BnashRayLauncherConf:
+    """``hydra/launcher=bnash_ray``: where the Ray runs and how much of it each job takes."""
+
+    _target_: str = "hydra_plugins.bnash_ray_launcher.ray_launcher.BnashRayLauncher"
+    address: str | None = None  # a running cluster, "HEAD_IP:6379" or "auto"; None starts a local Ray
+    num_cpus: int | None = 2  # CPUs of the local Ray (ignored with an address); None: all the machine's
+    num_cpus_per_job: float = 1.0  # CPUs each job's task reserves: bounds how many jobs share a node
+    temp_dir: str | None = None  # the local Ray's session folder (ignored with an address); None: /tmp/ray
+    max_concurrent: int | None = None  # at most this many jobs in flight; None: the whole batch at once
+    runtime_env_vars: dict[str, str] = field(  # environment of every job's worker process
+        default_factory=lambda: {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    )
+
+
+ConfigStore.instance().store(group="hydra/launcher", name="bnash_ray", node=BnashRayLauncherConf, provider="bnash")
+
+
+def _execute_job(
+    hydra_context: HydraContext,
+    task_function: TaskFunction,
+    sweep_config: DictConfig,
+    singleton_state: dict[str, Any],
+) -> JobReturn:
+    """The body of a job's Ray task: restore Hydra's globals, then ``run_job`` as BasicLauncher does.
+
+    The job runs in the driver's working directory, as under BasicLauncher, so that relative paths
+    in its config mean the same thing; a worker on another machine without that folder stays where
+    its ``ray start`` ran.
+    """
+    setup_globals()
+    Singleton.set_state(singleton_state)
+    worker_cwd = os.getcwd()
+    driver_cwd = str(sweep_config.hydra.runtime.cwd)
+    if os.path.isdir(driver_cwd):
+        os.chdir(driver_cwd)
+    else:
+        log.warning("The driver's folder %s does not exist on this node: the job runs in %s", driver_cwd, worker_cwd)
+    try:
+        ret = run_job(
+            hydra_context=hydra_context,
+            task_function=task_function,
+            config=sweep_config,
+            job_dir_key="hydra.sweep.dir",
+            job_subdir_key="hydra.sweep.subdir",
+        )
+    finally:
+        os.chdir(worker_cwd)
+    _make_shippable(ret)
+    return ret
+
+
+def _make_shippable(ret: JobReturn) -> None:
+    """Make the job's return value survive the trip back to the driver.
+
+    A failed job's exception loses its traceback on the way, so the traceback is logged here (into
+    the job's log file) and attached as a note. A value that cannot be pickled is replaced by its
+    repr, an exception by a RuntimeError, rather than failing a job that has already run.
+    """
+    from ray import cloudpickle
+
+    value = ret._return_value
+    job_num = OmegaConf.select(ret.hydra_cfg, "hydra.job.num") if ret.hydra_cfg is not None else None
+    if ret.status == JobStatus.FAILED and isinstance(value, BaseException):
+        trace = "".join(traceback.format_exception(value))
+        log.error("Job #%s (%s) failed:\n%s", job_num, " ".join(ret.overrides or []), trace)
+        value.add_note(f"Traceback in the Ray worker (pid {os.getpid()}):\n{trace}")
+    try:
+        cloudpickle.dumps(value)
+    except Exception as e:
+        if ret.status == JobStatus.FAILED:
+            ret.return_value = RuntimeError(f"{type(value).__name__}: {value} (not picklable: {e})")
+        else:
+            log.warning("Job #%s returned a value that cannot be pickled (%s); returning its repr", job_num, e)
+            ret.return_value = repr(value)
+
+
+def _failed_return(sweep_config: DictConfig, error: BaseException) -> JobReturn:
+    """A FAILED JobReturn for a job whose task died before ``run_job`` could report (worker crash etc.)."""
+    task_cfg = copy.deepcopy(sweep_config)
+    with read_write(task_cfg), open_dict(task_cfg):
+        del task_cfg["hydra"]
+    overrides = OmegaConf.to_container(sweep_config.hydra.overrides.task)
+    assert isinstance(overrides, list)
+    return JobReturn(
+        overrides=[str(o) for o in overrides],
+        cfg=task_cfg,
+        hydra_cfg=sweep_config,
+        task_name=str(sweep_config.hydra.job.name),
+        status=JobStatus.FAILED,
+        _return_value=error,
+    )
+
+
+class BnashRayLauncher(Launcher):
+    """Runs a batch of sweep jobs as Ray tasks and returns their JobReturns in sweep order."""
+
+    def __init__(
+        self,
+        address: str | None = None,
+        num_cpus: int | None = 2,
+        num_cpus_per_job: float = 1.0,
+        temp_dir: str | None = None,
+        max_concurrent: int | None = None,
+        runtime_env_vars: dict[str, str] | None = None,
+    ) -> None:
+        self.address = address
+        self.num_cpus = num_cpus
+        self.num_cpus_per_job = num_cpus_per_job
+        self.temp_dir = temp_dir
+        self.max_concurrent = max_concurrent
+        # Hydra passes a DictConfig: a plain dict is what Ray's runtime_env accepts.
+        self.runtime_env_vars = {str(k): str(v) for k, v in (runtime_env_vars or {}).items()}
+        if max_concurrent is not None and max_concurrent < 1:
+            raise ValueError(f"hydra.launcher.max_concurrent must be at least 1, got {max_concurrent}")
+        self.config: DictConfig | None = None
+        self.task_function: TaskFunction | None = None
+        self.hydra_context: HydraContext | None = None
+
+    def setup(self, *, hydra_context: HydraContext, task_function: TaskFunction, config: DictConfig) -> None:
+        self.config = config
+        self.hydra_context = hydra_context
+        self.task_function = task_function
+
+    def launch(self, job_overrides: Sequence[Sequence[str]], initial_job_idx: int) -> Sequence[JobReturn]:
+        import ray
+
+        setup_globals()
+        assert self.config is not None and self.hydra_context is not None and self.task_function is not None
+        configure_log(self.config.hydra.hydra_logging, self.config.hydra.verbose)
+        Path(str(self.config.hydra.sweep.dir)).mkdir(parents=True, exist_ok=True)
+
+        if not job_overrides:
+            return []
+        # Made absolute here, in the driver: a relative sweep dir would otherwise be taken relative
+        # to the folder of each worker, which on another node is wherever its `ray start` ran.
+        sweep_dir = os.path.abspath(str(self.config.hydra.sweep.dir))
+        sweep_configs = []
+        for offset, overrides in enumerate(job_overrides):
+            idx = initial_job_idx + offset
+            sweep_config = self.hydra_context.config_loader.load_sweep_config(self.config, list(overrides))
+            with open_dict(sweep_config):
+                sweep_config.hydra.job.id = idx
+                sweep_config.hydra.job.num = idx
+                sweep_config.hydra.sweep.dir = sweep_dir
+            sweep_configs.append(sweep_config)
+
+        started_ray = self._init_ray()
+        try:
+            resources = ray.cluster_resources()
+            log.info(
+                f"Launching {len(sweep_configs)} jobs on Ray ({resources.get('CPU', 0):g} CPUs in "
+                f"{sum(node['Alive'] for node in ray.nodes())} node(s), {self.num_cpus_per_job:g} CPU(s) a job)"
+            )
+            return self._run_all(sweep_configs)
+        finally:
+            if started_ray:
+                ray.shutdown()
+
+    def _init_ray(self) -> bool:
+        """Start or join Ray unless it is already up; True when this launcher started it."""
+        import ray
+
+        if ray.is_initialized():
+            return False
+        if self.address is not None:
+            ray.init(address=self.address, log_to_driver=True)
+        else:
+            # address="local" always starts a fresh instance: without it, ray.init() would join
+            # whatever cluster $RAY_ADDRESS or the last `ray start` on this machine points at.
+            temp_dir = None if self.temp_dir is None else os.path.abspath(os.path.expanduser(self.temp_dir))
+            ray.init(address="local", num_cpus=self.num_cpus, include_dashboard=False, _temp_dir=temp_dir, log_to_driver=True)
+        return True
+
+    def _run_all(self, sweep_configs: list[DictConfig]) -> list[JobReturn]:
+        """Submit the jobs (at most max_concurrent in flight) and collect them as they finish."""
+        import ray
+
+        assert self.hydra_context is not None and self.task_function is not None
+        options: dict[str, Any] = {"num_cpus": self.num_cpus_per_job, "max_retries": _MAX_RETRIES}
+        # BNASH_* variables set in the driver (the sweep's MLflow parent run, set by a Hydra
+        # callback at multirun start) reach every job, as they would in-process.
+        env_vars = {k: v for k, v in os.environ.items() if k.startswith(_FORWARDED_PREFIX)} | self.runtime_env_vars
+        if env_vars:
+            options["runtime_env"] = {"env_vars": env_vars}
+        remote_job = ray.remote(**options)(_execute_job)
+        # Shared by every job: put once in the object store instead of once per task.
+        context_ref = ray.put(self.hydra_context)
+        task_ref = ray.put(self.task_function)
+        state_ref = ray.put(Singleton.get_state())
+
+        results: list[JobReturn | None] = [None] * len(sweep_configs)
+        limit = self.max_concurrent or len(sweep_configs)
+        pending: dict[Any, int] = {}
+        next_job = 0
+        while next_job < len(sweep_configs) or pending:
+            while next_job < len(sweep_configs) and len(pending) < limit:
+                config = sweep_configs[next_job]
+                log.info(f"\t#{config.hydra.job.num} : {' '.join(filter_overrides(config.hydra.overrides.task))}")
+                pending[remote_job.remote(context_ref, task_ref, config, state_ref)] = next_job
+                next_job += 1
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                position = pending.pop(ref)
+                results[position] = self._collect(ref, sweep_configs[position])
+        return [r for r in results if r is not None]
+
+    @staticmethod
+    def _collect(ref: Any, sweep_config: DictConfig) -> JobReturn:
+        import ray
+
+        num = sweep_config.hydra.job.num
+        try:
+            ret = ray.get(ref)
+        except Exception as e:  # the task itself died: keep going, report it as the job's failure
+            log.error(f"\t#{num} : the Ray task failed: {type(e).__name__}: {e}")
+            return _failed_return(sweep_config, e)
+        log.info(f"\t#{num} : {ret.status.name}")
+        return ret

@@ -1,0 +1,39 @@
+"""The main job, bnash experiment, in a smoke mode on the shipped models."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from bnash import tracking
+from bnash.cli import main
+
+pytestmark = pytest.mark.slow
+
+
+def test_main_job_smoke_mode_writes_the_figure_table_and_json(tmp_path: Path, capsys) -> None:
+    main(["experiment", "experiment=smoke", "parallel=false",
+        "conditions.without_human_data.2.bayes_nash.k=2", "conditions.without_human_data.2.bayes_nash.horizon=4",
+        "conditions.with_human_data.2.bayes_nash.k=2", "conditions.with_human_data.2.bayes_nash.horizon=4",
+        f"output_dir={tmp_path / 'out'}", f"tracking.root={tmp_path / 'mlruns'}", f"hydra.run.dir={tmp_path / 'h'}"])
+    lines = capsys.readouterr().out.strip().splitlines()
+    results = json.loads(lines[-1])
+    for exp in ("exp1_ppo_sp", "exp2_h_proxy"):
+        for condition, agents in (("without_human_data", ("PPO_SP", "PPO_noop0.75", "Bayes-Nash")),
+                                  ("with_human_data", ("PPO_BC", "PPO_noop0.75", "Bayes-Nash"))):
+            for agent in agents:
+                entry = results[f"{exp}/{condition}/{agent}"]
+                assert set(entry) == {"mean", "stderr"} and entry["mean"] >= 0
+        assert (tmp_path / "out" / f"figure2_{exp}.png").stat().st_size > 5000
+    table = (tmp_path / "out" / "results_table.md").read_text()
+    assert "| exp2_h_proxy | with_human_data | Bayes-Nash |" in table and "Paper's claims" in table
+    tracking.configure(tmp_path / "mlruns")
+    runs = tracking.search_runs("bnash-experiments", root=tmp_path / "mlruns")
+    parents = [r for r in runs if r.data.tags.get("kind") == "experiment"]
+    children = [r for r in runs if r.data.tags.get("kind") == "experiment_pairing"]
+    assert len(parents) == 2 and len(children) == 12
+    assert all(r.info.status == "FINISHED" for r in runs)
+    bayes = [r for r in children if r.data.params["agent"] == "Bayes-Nash"]
+    assert all("bnash/fallback_rate" in r.data.metrics for r in bayes)

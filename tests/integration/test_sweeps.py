@@ -1,0 +1,126 @@
+"""Sweeps: Hydra multirun jobs on the bnash Ray launcher, tracked as MLflow child runs, checked
+through a real `mlflow server`'s REST API; failing jobs and skip_finished."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from bnash import tracking
+
+pytestmark = pytest.mark.slow
+HERE = Path(__file__).resolve().parent
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _sweep(tmp_path: Path, *overrides: str, check: bool = True) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": f"{HERE}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    cmd = [sys.executable, "-m", "bnash.cli", "evaluate", "+sweep=smoke", "hydra.launcher.num_cpus=2",
+           f"hydra.launcher.temp_dir={tmp_path / 'ray'}", f"hydra.sweep.dir={tmp_path / 'multirun'}",
+           f"+hydra.launcher.runtime_env_vars.PYTHONPATH={HERE}", f"output_dir={tmp_path / 'out'}", *overrides]
+    out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    if check:
+        assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    return out
+
+
+def _post(base: str, path: str, body: dict) -> dict:
+    request = urllib.request.Request(f"{base}{path}", data=json.dumps(body).encode(),
+                                     headers={"Content-Type": "application/json"})
+    with urllib.request.urlopen(request, timeout=30) as response:
+        return json.loads(response.read())
+
+
+def _get(base: str, path: str) -> dict:
+    with urllib.request.urlopen(f"{base}{path}", timeout=30) as response:
+        return json.loads(response.read())
+
+
+@pytest.fixture
+def mlflow_server(tmp_path: Path):
+    """A real `mlflow server` on 127.0.0.1 with the project's backend: SQLite plus an artifact folder."""
+    port = _free_port()
+    root = tmp_path / "mlruns"
+    root.mkdir()
+    server = subprocess.Popen(
+        [sys.executable, "-m", "mlflow", "server", "--backend-store-uri", f"sqlite:///{root / 'mlflow.db'}",
+         "--default-artifact-root", str(root / "artifacts"), "--host", "127.0.0.1", "--port", str(port),
+         "--workers", "1"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.time() + 90
+        while time.time() < deadline:
+            try:
+                with urllib.request.urlopen(f"{base}/health", timeout=2):
+                    break
+            except OSError:
+                time.sleep(0.5)
+        else:
+            pytest.fail("mlflow server did not become healthy in 90 s")
+        yield base
+    finally:
+        server.terminate()
+        server.wait(timeout=30)
+
+
+def test_sweep_jobs_are_child_runs_with_params_and_metrics_on_the_server(tmp_path: Path, mlflow_server: str) -> None:
+    _sweep(tmp_path, f"tracking.root={mlflow_server}")
+    experiment = _get(mlflow_server, "/api/2.0/mlflow/experiments/get-by-name?experiment_name=bnash-sweeps")
+    exp_id = experiment["experiment"]["experiment_id"]
+    runs = _post(mlflow_server, "/api/2.0/mlflow/runs/search", {"experiment_ids": [exp_id], "max_results": 100})["runs"]
+    tags = [{t["key"]: t["value"] for t in r["data"].get("tags", [])} for r in runs]
+    parents = [r for r, t in zip(runs, tags, strict=True) if t.get("kind") == "sweep"]
+    jobs = [(r, t) for r, t in zip(runs, tags, strict=True) if t.get("kind") == "evaluate"]
+    assert len(parents) == 1 and len(jobs) == 3
+    parent_id = parents[0]["info"]["run_id"]
+    policies = set()
+    for run, t in jobs:
+        assert run["info"]["status"] == "FINISHED"
+        assert t["mlflow.parentRunId"] == parent_id
+        params = {p["key"]: p["value"] for p in run["data"]["params"]}
+        metrics = {m["key"]: m["value"] for m in run["data"]["metrics"]}
+        assert params["config.agent.kind"] == "policy" and "config.agent.bayes_nash.k" in params
+        assert "eval/sparse_return" in metrics and "eval/sparse_return_stderr" in metrics
+        policies.add(params["config.agent.policy"])
+    assert policies == {"random", "stay", "noop(random,0.5)"}
+
+
+def test_a_failing_job_is_marked_failed_and_the_others_finish(tmp_path: Path) -> None:
+    root = tmp_path / "mlruns"
+    out = _sweep(tmp_path, f"tracking.root={root}", "agent.policy=random",
+                 "partner._target_=user_partner.AlwaysInteract,user_partner.Exploding",
+                 "+partner.params.bias=1.0", check=False)
+    assert out.returncode != 0 and "explodes at step 5" in out.stdout + out.stderr
+    tracking.configure(root)
+    jobs = [r for r in tracking.search_runs("bnash-sweeps", root=root) if r.data.tags.get("kind") == "evaluate"]
+    by_partner: dict[str, list[str]] = {}
+    for r in jobs:
+        by_partner.setdefault(r.data.params["config.partner._target_"], []).append(r.info.status)
+    assert by_partner["user_partner.Exploding"] and set(by_partner["user_partner.Exploding"]) == {"FAILED"}
+    assert by_partner["user_partner.AlwaysInteract"] and set(by_partner["user_partner.AlwaysInteract"]) == {"FINISHED"}
+
+
+def test_skip_finished_skips_jobs_that_already_finished(tmp_path: Path) -> None:
+    root = tmp_path / "mlruns"
+    _sweep(tmp_path, f"tracking.root={root}")
+    tracking.configure(root)
+    first = [r for r in tracking.search_runs("bnash-sweeps", root=root) if r.data.tags.get("kind") == "evaluate"]
+    out = _sweep(tmp_path, f"tracking.root={root}", "skip_finished=true")
+    assert out.stdout.count("already FINISHED") == 3
+    again = [r for r in tracking.search_runs("bnash-sweeps", root=root) if r.data.tags.get("kind") == "evaluate"]
+    assert len(first) == len(again) == 3
