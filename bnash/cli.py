@@ -167,7 +167,7 @@ def evaluate(cfg: DictConfig) -> None:
 
     hydra_cfg = HydraConfig.get()
     in_sweep = hydra_cfg.mode is not None and hydra_cfg.mode.name == "MULTIRUN"
-    job_key = hydra_cfg.job.override_dirname if in_sweep else None
+    job_key = sweeps.job_key(list(hydra_cfg.overrides.task)) if in_sweep else None
     with ray_session(conf.ray) if conf.parallel and not in_sweep else contextlib.nullcontext():
         summary = evaluate_command(conf, job_key=job_key, parent_run_id=sweeps.parent_run_id())
     print(json.dumps(summary))

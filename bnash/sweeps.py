@@ -9,13 +9,16 @@ their overrides, so ``skip_finished=true`` can skip a job whose run already FINI
 
 from __future__ import annotations
 
+import atexit
+import hashlib
 import os
 from typing import Any
 
 from bnash import tracking
 
 PARENT_ENV = "BNASH_SWEEP_PARENT_RUN_ID"
-JOB_KEY_TAG = "sweep_job_key"
+JOB_KEY_TAG = "sweep_job_key"  # the readable key
+JOB_HASH_TAG = "sweep_job_hash"  # its hash: safe inside an MLflow filter string, whatever the quotes
 
 
 class MlflowSweepCallback:
@@ -31,20 +34,41 @@ class MlflowSweepCallback:
         self.experiment = experiment
         self.root = root
         self.name = name
-        self._run: Any = None
+        # Only the run id is kept: Hydra ships its callbacks to the launcher's workers, so this
+        # object must stay picklable.
+        self.run_id: str | None = None
 
     def on_multirun_start(self, config: Any, **kwargs: Any) -> None:
         name = self.name or os.path.basename(str(config.hydra.sweep.dir))
         params = {"sweep.params": str(dict(config.hydra.sweeper.get("params") or {}))}
-        self._run = tracking.run(self.experiment, f"sweep/{name}", params=params, root=self.root,
-                                 tags={"kind": "sweep", "sweep_name": name})
-        os.environ[PARENT_ENV] = self._run.__enter__()
+        tracking.configure(self.root)
+        self.run_id = tracking.open_run(self.experiment, f"sweep/{name}", params=params, root=self.root,
+                                        tags={"kind": "sweep", "sweep_name": name})
+        os.environ[PARENT_ENV] = self.run_id
+        # Hydra skips on_multirun_end when a job failed (it re-raises that failure): the parent
+        # run is then closed as FAILED when the process exits.
+        atexit.register(self._close, "FAILED")
 
     def on_multirun_end(self, config: Any, **kwargs: Any) -> None:
-        if self._run is not None:
-            self._run.__exit__(None, None, None)
-            self._run = None
+        atexit.unregister(self._close)
+        self._close("FINISHED")
+
+    def _close(self, status: str) -> None:
+        if self.run_id is not None:
+            tracking.close_run(self.run_id, status)
+            self.run_id = None
             os.environ.pop(PARENT_ENV, None)
+
+
+#: Overrides that do not change what a job computes, left out of its key.
+NON_SEMANTIC_KEYS = ("skip_finished", "output_dir", "tracking.root", "tracking.experiment", "parallel", "gif",
+                     "sweep_name", "ray.")
+
+
+def job_key(task_overrides: list[str]) -> str:
+    """A job's identity across re-runs: its sorted task overrides, less the non-semantic ones."""
+    kept = [o for o in task_overrides if not o.lstrip("+~").startswith(NON_SEMANTIC_KEYS)]
+    return ",".join(sorted(kept))
 
 
 def parent_run_id() -> str | None:
@@ -52,8 +76,13 @@ def parent_run_id() -> str | None:
     return os.environ.get(PARENT_ENV) or None
 
 
+def job_tags(job_key: str) -> dict[str, str]:
+    """The tags that identify a sweep job's run."""
+    return {JOB_KEY_TAG: job_key, JOB_HASH_TAG: hashlib.sha1(job_key.encode()).hexdigest()}
+
+
 def finished_job(experiment: str, job_key: str, root: str) -> str | None:
     """The id of a FINISHED run of the job ``job_key`` in ``experiment``, if there is one."""
-    escaped = job_key.replace("'", "\\'")
-    runs = tracking.search_runs(experiment, f"tags.{JOB_KEY_TAG} = '{escaped}' and attributes.status = 'FINISHED'", root)
+    digest = job_tags(job_key)[JOB_HASH_TAG]
+    runs = tracking.search_runs(experiment, f"tags.{JOB_HASH_TAG} = '{digest}' and attributes.status = 'FINISHED'", root)
     return runs[0].info.run_id if runs else None

@@ -1,7 +1,8 @@
 """Experiment tracking with MLflow: the only module that imports mlflow.
 
 The backend is a SQLite database, ``<root>/mlflow.db``, with artifacts under ``<root>/artifacts``
-(MLflow 3.18 refuses the plain file store). ``root`` defaults to the project's ``mlruns/``.
+(MLflow 3.18 refuses the plain file store). ``root`` defaults to the project's ``mlruns/``; it may
+also be the URL of an ``mlflow server`` (``http://127.0.0.1:5000``), e.g. one serving that folder.
 
 :func:`run` is a context manager: the run is marked FINISHED on success and FAILED on any
 exception, Ctrl-C or SIGTERM, so a killed job never stays RUNNING. Params are flattened to
@@ -26,8 +27,14 @@ DEFAULT_ROOT = PROJECT_ROOT / "mlruns"
 _MAX_PARAM_CHARS = 6000  # MLflow's limit on one param value
 
 
+def _is_server(root: str | Path) -> bool:
+    return str(root).startswith(("http://", "https://"))
+
+
 def tracking_uri(root: str | Path = DEFAULT_ROOT) -> str:
-    """The SQLite tracking URI for a tracking folder."""
+    """The SQLite tracking URI for a tracking folder, or ``root`` itself if it is a server URL."""
+    if _is_server(root):
+        return str(root)
     root = Path(root).resolve()
     root.mkdir(parents=True, exist_ok=True)
     return f"sqlite:///{root / 'mlflow.db'}"
@@ -47,7 +54,8 @@ def experiment_id(name: str, root: str | Path = DEFAULT_ROOT) -> str:
     found = client.get_experiment_by_name(name)
     if found is not None:
         return str(found.experiment_id)
-    location = (Path(root).resolve() / "artifacts" / name).as_uri()
+    # A tracking server keeps artifacts where it was told to; a local folder keeps them in it.
+    location = None if _is_server(root) else (Path(root).resolve() / "artifacts" / name).as_uri()
     try:
         return str(client.create_experiment(name, artifact_location=location))
     except mlflow.exceptions.MlflowException:  # created meanwhile by a parallel job
@@ -104,6 +112,40 @@ def _sigterm_raises() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+def open_run(
+    experiment: str,
+    run_name: str,
+    params: Mapping[str, Any] | None = None,
+    tags: Mapping[str, str] | None = None,
+    root: str | Path = DEFAULT_ROOT,
+    parent_run_id: str | None = None,
+    resume_run_id: str | None = None,
+) -> str:
+    """Create a RUNNING run (or reopen ``resume_run_id``) with params and the git commit; its id.
+
+    Prefer :func:`run`; this is for callers that open and close a run in different calls.
+    """
+    exp = experiment_id(experiment, root)
+    all_tags = {"git_commit": git_commit(), **(tags or {})}
+    if parent_run_id is not None:
+        all_tags["mlflow.parentRunId"] = parent_run_id
+    client = MlflowClient()
+    if resume_run_id is not None:
+        client.update_run(resume_run_id, status="RUNNING")
+        for key, value in all_tags.items():
+            client.set_tag(resume_run_id, key, value)
+        return resume_run_id
+    run_id = str(client.create_run(exp, run_name=run_name, tags=all_tags).info.run_id)
+    if params:
+        log_params(run_id, params)
+    return run_id
+
+
+def close_run(run_id: str, status: str = "FINISHED") -> None:
+    """End a run with ``status`` (FINISHED, FAILED or KILLED)."""
+    _retry(lambda: MlflowClient().set_terminated(run_id, status=status))
+
+
 @contextlib.contextmanager
 def run(
     experiment: str,
@@ -119,27 +161,14 @@ def run(
     Params (flattened) and the git commit are logged on open. The run ends FINISHED, or FAILED if
     the body raises, is interrupted or is terminated.
     """
-    exp = experiment_id(experiment, root)
-    all_tags = {"git_commit": git_commit(), **(tags or {})}
-    if parent_run_id is not None:
-        all_tags["mlflow.parentRunId"] = parent_run_id
-    client = MlflowClient()
-    if resume_run_id is not None:
-        run_id = resume_run_id
-        client.update_run(run_id, status="RUNNING")
-        for key, value in all_tags.items():
-            client.set_tag(run_id, key, value)
-    else:
-        run_id = client.create_run(exp, run_name=run_name, tags=all_tags).info.run_id
-        if params:
-            log_params(run_id, params)
+    run_id = open_run(experiment, run_name, params, tags, root, parent_run_id, resume_run_id)
     status = "FAILED"
     try:
         with _sigterm_raises():
             yield run_id
         status = "FINISHED"
     finally:
-        _retry(lambda: client.set_terminated(run_id, status=status))
+        close_run(run_id, status)
 
 
 def log_params(run_id: str, params: Mapping[str, Any]) -> None:

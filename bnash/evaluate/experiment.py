@@ -114,7 +114,7 @@ def evaluate_command(cfg: EvaluateConfig, log: Any = print, job_key: str | None 
         if done:
             log(f"skipping {run_name}: run {done} already FINISHED")
             return {"agent": agent.name, "partner": partner.name, "skipped": True, "run_id": done}
-    tags = {"kind": "evaluate", "layout": layout, **({sweeps.JOB_KEY_TAG: job_key} if job_key else {})}
+    tags = {"kind": "evaluate", "layout": layout, **(sweeps.job_tags(job_key) if job_key else {})}
     start = time.time()
     with tracking.run(cfg.tracking.experiment, run_name, params=params, root=cfg.tracking.root, tags=tags,
                       parent_run_id=parent_run_id) as run_id:

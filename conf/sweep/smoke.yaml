@@ -8,7 +8,7 @@ hydra:
   mode: MULTIRUN
   sweeper:
     params:
-      agent.policy: random,stay,noop(random,0.5)
+      agent.policy: "random,stay,'noop(random,0.5)'"
   callbacks:
     mlflow_sweep:
       _target_: bnash.sweeps.MlflowSweepCallback

@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 import urllib.request
 from pathlib import Path
@@ -27,11 +29,16 @@ def _free_port() -> int:
 
 
 def _sweep(tmp_path: Path, *overrides: str, check: bool = True) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONPATH": f"{HERE}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    env = {**os.environ, "PYTHONPATH": f"{HERE}{os.pathsep}{os.environ.get('PYTHONPATH', '')}", "RAY_DEDUP_LOGS": "0"}
+    # Ray's socket paths must stay under 108 bytes: a short folder of its own, not tmp_path.
+    ray_dir = tempfile.mkdtemp(prefix="bnash_test_", dir="/tmp")
     cmd = [sys.executable, "-m", "bnash.cli", "evaluate", "+sweep=smoke", "hydra.launcher.num_cpus=2",
-           f"hydra.launcher.temp_dir={tmp_path / 'ray'}", f"hydra.sweep.dir={tmp_path / 'multirun'}",
+           f"hydra.launcher.temp_dir={ray_dir}", f"hydra.sweep.dir={tmp_path / 'multirun'}",
            f"+hydra.launcher.runtime_env_vars.PYTHONPATH={HERE}", f"output_dir={tmp_path / 'out'}", *overrides]
-    out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    try:
+        out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    finally:
+        shutil.rmtree(ray_dir, ignore_errors=True)
     if check:
         assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     return out
@@ -113,6 +120,8 @@ def test_a_failing_job_is_marked_failed_and_the_others_finish(tmp_path: Path) ->
         by_partner.setdefault(r.data.params["config.partner._target_"], []).append(r.info.status)
     assert by_partner["user_partner.Exploding"] and set(by_partner["user_partner.Exploding"]) == {"FAILED"}
     assert by_partner["user_partner.AlwaysInteract"] and set(by_partner["user_partner.AlwaysInteract"]) == {"FINISHED"}
+    parents = [r for r in tracking.search_runs("bnash-sweeps", root=root) if r.data.tags.get("kind") == "sweep"]
+    assert [r.info.status for r in parents] == ["FAILED"]  # the sweep as a whole failed; nothing left RUNNING
 
 
 def test_skip_finished_skips_jobs_that_already_finished(tmp_path: Path) -> None:
@@ -120,7 +129,10 @@ def test_skip_finished_skips_jobs_that_already_finished(tmp_path: Path) -> None:
     _sweep(tmp_path, f"tracking.root={root}")
     tracking.configure(root)
     first = [r for r in tracking.search_runs("bnash-sweeps", root=root) if r.data.tags.get("kind") == "evaluate"]
-    out = _sweep(tmp_path, f"tracking.root={root}", "skip_finished=true")
-    assert out.stdout.count("already FINISHED") == 3
+    _sweep(tmp_path, f"tracking.root={root}", "skip_finished=true")
     again = [r for r in tracking.search_runs("bnash-sweeps", root=root) if r.data.tags.get("kind") == "evaluate"]
-    assert len(first) == len(again) == 3
+    # (Ray's log forwarding drops lines of short-lived workers, so MLflow is the witness, not stdout.)
+    assert len(first) == len(again) == 3  # no job ran again
+    assert {r.info.run_id: r.info.end_time for r in first} == {r.info.run_id: r.info.end_time for r in again}
+    sweeps_runs = [r for r in tracking.search_runs("bnash-sweeps", root=root) if r.data.tags.get("kind") == "sweep"]
+    assert len(sweeps_runs) == 2  # one parent per sweep
