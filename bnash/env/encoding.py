@@ -109,6 +109,18 @@ def _terrain_planes(layout: Layout) -> np.ndarray:
     return planes
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _mark_object(o: np.ndarray, cell: int, obj: int) -> None:
+    """Planes of an object outside a pot, held or on a counter: a soup there is always done."""
+    if obj == C.ONION:
+        o[_CH_ONIONS, cell] += 1
+    elif obj == C.DISH:
+        o[_CH_DISHES, cell] += 1
+    elif obj == C.SOUP:
+        o[_CH_ONIONS_IN_SOUP, cell] += C.ONIONS_PER_SOUP
+        o[_CH_DONE, cell] += 1
+
+
 @numba.njit(cache=True, nogil=True)
 def encode_grid_inplace(
     data: np.ndarray,
@@ -136,24 +148,9 @@ def encode_grid_inplace(
                 cell = row[CELL + p]
                 o[rel, cell] = 1
                 o[2 + 4 * rel + row[DIR + p], cell] = 1
-                held = row[HELD + p]
-                if held == C.ONION:
-                    o[_CH_ONIONS, cell] += 1
-                elif held == C.DISH:
-                    o[_CH_DISHES, cell] += 1
-                elif held == C.SOUP:
-                    o[_CH_ONIONS_IN_SOUP, cell] += C.ONIONS_PER_SOUP
-                    o[_CH_DONE, cell] += 1
+                _mark_object(o, cell, row[HELD + p])
             for k in range(n_counters):
-                obj = row[COUNTERS + k]
-                cell = counter_cells[k]
-                if obj == C.ONION:
-                    o[_CH_ONIONS, cell] += 1
-                elif obj == C.DISH:
-                    o[_CH_DISHES, cell] += 1
-                elif obj == C.SOUP:
-                    o[_CH_ONIONS_IN_SOUP, cell] += C.ONIONS_PER_SOUP
-                    o[_CH_DONE, cell] += 1
+                _mark_object(o, counter_cells[k], row[COUNTERS + k])
             for k in range(n_pots):
                 onions = row[pot_on + k]
                 tick = row[pot_tk + k]
