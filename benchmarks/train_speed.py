@@ -17,6 +17,7 @@ Prints its figures, then one JSON line with ``env_steps_per_s`` and ``reference_
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import time
@@ -27,6 +28,8 @@ os.environ.setdefault("RAY_DEDUP_LOGS", "0")
 import gymnasium as gym
 import numpy as np
 import ray
+from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
 from bnash.config import PPOSettings, PPOTrainConfig
@@ -34,7 +37,8 @@ from bnash.env.layouts import load_layout
 from bnash.evaluate.rollout import mean_and_stderr, play_episodes
 from bnash.policies.base import NoopPartner
 from bnash.policies.registry import resolve_policy, shipped_path
-from bnash.train.ppo import build_rllib_config
+from bnash.train.module import BnashPPOModule
+from bnash.train.ppo import SHARED, build_rllib_config, net_spec
 
 LAYOUT = "cramped_room"
 HORIZON = 400
@@ -81,12 +85,13 @@ def throughput(env_class: Any, iterations: int, batch: int) -> float:
     cfg = PPOTrainConfig(train=PPOSettings(train_batch_size=batch, minibatch_size=min(2000, batch)))
     rl_config = build_rllib_config(cfg, None)
     if env_class is not None:
+        # The same network on the reference's (larger) observation: only the input width differs.
         size = ReferenceOvercookedEnv().observation_spaces["agent_0"].shape[0]
-        spec = rl_config.rl_module_spec.rl_module_specs["shared"]  # type: ignore[union-attr]
-        net = dict(spec.model_config["net_spec"])
-        net["obs_shape"] = [size]
-        spec.model_config = {"net_spec": net}
-        rl_config = rl_config.environment(env_class, env_config={})
+        spec = dataclasses.replace(net_spec(cfg), obs_shape=(size,))
+        module = RLModuleSpec(module_class=BnashPPOModule, model_config={"net_spec": spec.to_dict()})
+        rl_config = rl_config.environment(env_class, env_config={}).rl_module(
+            rl_module_spec=MultiRLModuleSpec(rl_module_specs={SHARED: module})
+        )
     algo = rl_config.build_algo()
     try:
         algo.train()
@@ -114,11 +119,14 @@ def learning_figures() -> dict[str, Any]:
         with open(history_file) as f:
             history = json.load(f)
         first = next((h for h in history if h["train/sparse_return"] >= 200), None)
+        def minutes(entry: dict[str, Any] | None) -> float | None:  # runs before bnash logged wall time have none
+            return entry["elapsed_s"] / 60 if entry and "elapsed_s" in entry else None
+
         out["ppo_sp_training"] = {
             "env_steps": history[-1]["env_steps"],
-            "wall_clock_min": history[-1].get("elapsed_s", float("nan")) / 60,
+            "wall_clock_min": minutes(history[-1]),
             "first_200_env_steps": first["env_steps"] if first else None,
-            "first_200_min": first.get("elapsed_s", float("nan")) / 60 if first else None,
+            "first_200_min": minutes(first),
         }
     for p in (0.0, 0.25, 0.5, 0.75, 1.0):
         name = f"ppo_noop{p:g}"

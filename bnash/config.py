@@ -217,6 +217,7 @@ class ExperimentConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
     partners: dict[str, PlayerConfig] = field(default_factory=dict)  # experiment name -> partner
     conditions: dict[str, list[PlayerConfig]] = field(default_factory=dict)  # condition -> agents
+    bayes_nash: dict[str, Any] = field(default_factory=dict)  # settings applied to every Bayes-Nash agent, e.g. {k: 8}
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])
     episodes_per_seed: int = 10  # split evenly over the two positions
     parallel: bool = True

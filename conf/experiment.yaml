@@ -9,7 +9,7 @@ defaults:
   - override hydra/hydra_logging: none
 
 seeds: [0, 1, 2, 3, 4]
-episodes_per_seed: 10
+episodes_per_seed: 20   # 100 episodes of 400 steps per pairing, half in each position
 
 hydra:
   run:

@@ -19,6 +19,7 @@ from typing import Any
 import ray
 
 from bnash import sweeps, tracking
+from bnash.bayes_nash.agent import BayesNashSettings
 from bnash.config import EvaluateConfig, ExperimentConfig, PlayerConfig
 from bnash.env.layouts import load_layout
 from bnash.evaluate.figures import results_bar_chart
@@ -134,6 +135,14 @@ def experiment_command(cfg: ExperimentConfig, log: Any = print) -> dict[str, Any
     layout = load_layout(cfg.env.layout).name
     partners = {name: player_spec(p) for name, p in cfg.partners.items()}
     conditions = {c: [player_spec(a) for a in agents] for c, agents in cfg.conditions.items()}
+    if cfg.bayes_nash:
+        unknown = set(cfg.bayes_nash) - {f.name for f in dataclasses.fields(BayesNashSettings)}
+        if unknown:
+            raise EvaluationConfigError(f"bayes_nash has unknown settings {sorted(unknown)}")
+        for agents in conditions.values():
+            for spec in agents:
+                if spec.bayes_nash is not None:
+                    spec.bayes_nash = dataclasses.replace(spec.bayes_nash, **cfg.bayes_nash)
     if not partners or not conditions:
         raise EvaluationConfigError("an experiment needs at least one partner and one condition")
     check_players(layout, [*partners.values(), *(a for agents in conditions.values() for a in agents)],

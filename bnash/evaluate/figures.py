@@ -41,11 +41,17 @@ def results_bar_chart(
     conditions = list(results)
     fig, ax = plt.subplots(figsize=(max(6, 3 * len(conditions)), 4))
     width = 0.8 / max(len(r) for r in results.values())
+    # One colour per agent across conditions, so the same agent reads the same in every group.
+    names = list(dict.fromkeys(agent for r in results.values() for agent in r))
+    colours = {name: plt.get_cmap("tab10")(i % 10) for i, name in enumerate(names)}
+    labelled: set[str] = set()
     for c, condition in enumerate(conditions):
         for a, (agent, (mean, stderr)) in enumerate(results[condition].items()):
             x = c + (a - (len(results[condition]) - 1) / 2) * width
-            bar = ax.bar(x, mean, width * 0.95, yerr=stderr, capsize=4, label=agent if c == 0 else None)
-            ax.text(x, mean + stderr + 2, f"{mean:.0f}", ha="center", fontsize=8, color=bar.patches[0].get_facecolor())
+            ax.bar(x, mean, width * 0.95, yerr=stderr, capsize=4, color=colours[agent],
+                   label=None if agent in labelled else agent)
+            labelled.add(agent)
+            ax.text(x, mean + stderr + 2, f"{mean:.0f}", ha="center", fontsize=8)
     for label, value in (reference_lines or {}).items():
         ax.axhline(value, ls="--", lw=1, color="grey")
         ax.text(len(conditions) - 0.5, value, label, fontsize=7, va="bottom", ha="right", color="grey")

@@ -8,5 +8,6 @@ name: smoke
 seeds: [0]
 episodes_per_seed: 2
 gif: false
+bayes_nash: {k: 2, horizon: 4}
 env:
   horizon_steps: 40

@@ -15,8 +15,6 @@ pytestmark = pytest.mark.slow
 
 def test_main_job_smoke_mode_writes_the_figure_table_and_json(tmp_path: Path, capsys) -> None:
     main(["experiment", "experiment=smoke", "parallel=false",
-        "conditions.without_human_data.2.bayes_nash.k=2", "conditions.without_human_data.2.bayes_nash.horizon=4",
-        "conditions.with_human_data.2.bayes_nash.k=2", "conditions.with_human_data.2.bayes_nash.horizon=4",
         f"output_dir={tmp_path / 'out'}", f"tracking.root={tmp_path / 'mlruns'}", f"hydra.run.dir={tmp_path / 'h'}"])
     lines = capsys.readouterr().out.strip().splitlines()
     results = json.loads(lines[-1])
@@ -37,3 +35,5 @@ def test_main_job_smoke_mode_writes_the_figure_table_and_json(tmp_path: Path, ca
     assert all(r.info.status == "FINISHED" for r in runs)
     bayes = [r for r in children if r.data.params["agent"] == "Bayes-Nash"]
     assert all("bnash/fallback_rate" in r.data.metrics for r in bayes)
+    # The smoke experiment's bayes_nash settings reached every Bayes-Nash agent: k = 2, H = 4.
+    assert all(r.data.metrics["bnash/mean_num_equilibria"] <= 4 for r in bayes)
