@@ -154,3 +154,22 @@ def test_frozen_noop_partner_module_stays_at_rate_p(sp_policy_file: Path, noop_p
     expected = noop_prob + (1 - noop_prob) * base_stay
     stderr = np.sqrt(expected * (1 - expected) / actions.size) + 1e-9
     assert abs((actions == C.STAY).mean() - expected) < 4 * stderr + 1e-12
+
+
+def test_tiny_ppo_bc_run_keeps_its_frozen_bc_partner_unchanged(local_ray, tmp_path: Path) -> None:
+    from ray.rllib.core.rl_module.rl_module import RLModule
+
+    from bnash.policies.registry import shipped_path
+
+    bc_file, sp_file = shipped_path("bc", "cramped_room"), shipped_path("ppo_sp", "cramped_room")
+    export = tmp_path / "ppo_bc.pt"
+    main(["train", "ppo_bc", *TINY, f"partner.policy={bc_file}", f"init_from={sp_file}", f"export_path={export}",
+          f"tracking.root={tmp_path / 'mlruns'}", f"run_dir={tmp_path / 'run'}", f"hydra.run.dir={tmp_path / 'h'}"])
+    modules = tmp_path / "run" / "checkpoint" / "learner_group" / "learner" / "rl_module"
+    partner = RLModule.from_checkpoint(str(modules / "partner"))
+    bc = load_policy(bc_file).net.state_dict()
+    after = partner.base.state_dict()
+    assert bc.keys() == after.keys() and all(torch.equal(bc[k], after[k]) for k in bc)  # the partner never trained
+    trained, start = load_policy(export).net.state_dict(), load_policy(sp_file).net.state_dict()
+    assert any(not torch.equal(trained[k], start[k]) for k in start)  # the learner did, from PPO_SP's weights
+    assert load_policy(export).kind == "ppo_bc"
