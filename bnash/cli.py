@@ -21,6 +21,7 @@ from bnash.config import (
     DataReplayConfig,
     EvaluateConfig,
     ExperimentConfig,
+    PipelineConfig,
     PlayerConfig,
     PopulationConfig,
     PPOTrainConfig,
@@ -196,13 +197,36 @@ def experiment(cfg: DictConfig) -> None:
             results = experiment_command(conf)
     except EvaluationConfigError as err:
         sys.exit(f"bnash experiment: {err}")
-    flat = {
+    print(json.dumps(_flat_results(results)))
+
+
+def _flat_results(results: dict) -> dict:
+    """``{"<experiment>/<condition>/<agent>": {"mean", "stderr"}}``, the main job's JSON line."""
+    return {
         f"{exp}/{cond}/{agent}": {"mean": round(v["mean"], 2), "stderr": round(v["stderr"], 2)}
         for exp, conds in results.items()
         for cond, agents in conds.items()
         for agent, v in agents.items()
     }
-    print(json.dumps(flat))
+
+
+@hydra.main(config_path=CONF_DIR, config_name="pipeline", version_base="1.3")
+def pipeline(cfg: DictConfig) -> None:
+    from bnash.evaluate.experiment import EvaluationConfigError
+    from bnash.pipeline import check_pipeline, run_pipeline
+    from bnash.train.ray_session import ray_session
+
+    conf = _to_object(cfg)
+    assert isinstance(conf, PipelineConfig)
+    conf.experiment.conditions = {c: [_player(a) for a in agents] for c, agents in conf.experiment.conditions.items()}
+    conf.experiment.partners = {n: _player(p) for n, p in conf.experiment.partners.items()}
+    _fail_fast("pipeline", lambda: check_pipeline(conf))
+    try:
+        with ray_session(conf.ray):
+            results = run_pipeline(conf)
+    except EvaluationConfigError as err:
+        sys.exit(f"bnash pipeline: {err}")
+    print(json.dumps(_flat_results(results)))
 
 
 COMMANDS: dict[tuple[str, ...], tuple[Callable[[], None], str]] = {
@@ -213,6 +237,7 @@ COMMANDS: dict[tuple[str, ...], tuple[Callable[[], None], str]] = {
     ("train", "partners"): (train_partners, "train PPO_SP, then the PPO_noop^p population with it"),
     ("evaluate",): (evaluate, "evaluate an agent with a partner over seeds and both positions"),
     ("experiment",): (experiment, "run the paper's experiments on the shipped models (the main job)"),
+    ("pipeline",): (pipeline, "data, every training run, then both experiments, for one or more seeds"),
     ("train", "ppo_bc"): (train_ppo_bc, "train PPO_BC: PPO with a frozen BC partner"),
     ("train", "bc"): (train_bc, "behaviour-clone the human trials: BC (train split) and H_proxy (test split)"),
 }

@@ -227,6 +227,29 @@ class ExperimentConfig:
     ray: RayConfig = field(default_factory=RayConfig)
 
 
+@dataclass
+class PipelineConfig:
+    """``bnash pipeline``: data, every training run, then both experiments, for one or more seeds.
+
+    Every stage's layout is ``layout``; each seed's models go to ``<models_root>/<layout>`` as
+    ``<name>_s<seed>.pt``, where the experiment finds them. A stage whose exports already exist is
+    skipped unless ``overwrite``.
+    """
+
+    layout: str = "cramped_room"  # the kitchen of every stage
+    seeds: list[int] = field(default_factory=lambda: [0])  # training seeds; the experiment uses the same seeds
+    models_root: str = "bnash/models"  # <models_root>/<layout>/<name>_s<seed>.pt
+    run_root: str = "runs/pipeline"  # checkpoints and curves of every training run
+    overwrite: bool = False  # retrain stages whose models exist
+    data: DataFetchConfig = field(default_factory=DataFetchConfig)
+    sp: PPOTrainConfig = field(default_factory=PPOTrainConfig)
+    noop: PopulationConfig = field(default_factory=PopulationConfig)
+    bc: BCTrainConfig = field(default_factory=BCTrainConfig)
+    ppo_bc: PPOTrainConfig = field(default_factory=PPOTrainConfig)
+    experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
+    ray: RayConfig = field(default_factory=RayConfig)
+
+
 def register_configs() -> None:
     """Register every schema under its name, for the ``defaults`` lists in ``conf/``."""
     cs = ConfigStore.instance()
@@ -237,4 +260,5 @@ def register_configs() -> None:
     cs.store(name="train_partners_schema", node=TrainPartnersConfig)
     cs.store(name="evaluate_schema", node=EvaluateConfig)
     cs.store(name="experiment_schema", node=ExperimentConfig)
+    cs.store(name="pipeline_schema", node=PipelineConfig)
     cs.store(name="train_bc_schema", node=BCTrainConfig)

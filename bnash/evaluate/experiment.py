@@ -23,7 +23,7 @@ from bnash.bayes_nash.agent import BayesNashSettings
 from bnash.config import EvaluateConfig, ExperimentConfig, PlayerConfig
 from bnash.env.layouts import load_layout
 from bnash.evaluate.figures import results_bar_chart
-from bnash.evaluate.harness import AgentSpec, PairingResult, evaluate_pairing
+from bnash.evaluate.harness import AgentSpec, PairingResult, evaluate_pairing, model_seed_for
 from bnash.evaluate.parallel import ray_unit_runner
 from bnash.evaluate.report import format_table, log_pairing, pairing_metrics, write_pairing_artifacts
 from bnash.policies.base import Policy
@@ -82,10 +82,11 @@ def check_players(layout: str, players: list[AgentSpec], seeds: list[int], episo
             f"episodes_per_seed must be an even number >= 2 (half in each position), got {episodes_per_seed}"
         )
     for spec in players:
-        try:
-            spec.build(layout, 0)
-        except (ValueError, FileNotFoundError) as err:
-            raise EvaluationConfigError(f"{spec.name}: {err}") from err
+        for model_seed in sorted({model_seed_for(spec, layout, s) for s in seeds}):
+            try:
+                spec.build(layout, model_seed)
+            except (ValueError, FileNotFoundError) as err:
+                raise EvaluationConfigError(f"{spec.name}: {err}") from err
 
 
 def _runner(parallel: bool) -> Callable[..., Any] | None:
