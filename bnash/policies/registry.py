@@ -15,8 +15,8 @@ A policy spec is one of:
 from __future__ import annotations
 
 import importlib
-import os
 import inspect
+import os
 import re
 from pathlib import Path
 from typing import Any
