@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -80,7 +81,9 @@ def run_pipeline(cfg: PipelineConfig, log: Any = print) -> dict[str, Any]:
     if not (cache_dir(cfg.data.data_dir) / "manifest.json").is_file():
         log(f"[pipeline] fetching the human data into {cfg.data.data_dir}")
         fetch_human_data(cfg.data.data_dir, cfg.data.source_path, progress=log)
-    runners = {"sp": train_ppo, "noop": train_population, "bc": train_human_models, "ppo_bc": train_single}
+    runners: dict[str, Callable[[Any], Any]] = {
+        "sp": train_ppo, "noop": train_population, "bc": train_human_models, "ppo_bc": train_single,
+    }
     for seed in cfg.seeds:
         stages = stage_configs(cfg, seed)
         for stage in ("sp", "noop", "bc", "ppo_bc"):
