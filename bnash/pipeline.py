@@ -75,14 +75,13 @@ def run_pipeline(cfg: PipelineConfig, log: Any = print) -> dict[str, Any]:
     """Run every stage; returns the experiment's results."""
     from bnash.evaluate.experiment import experiment_command
     from bnash.train.bc import train_human_models
-    from bnash.train.ppo import train_ppo as train_single
 
     check_pipeline(cfg)
     if not (cache_dir(cfg.data.data_dir) / "manifest.json").is_file():
         log(f"[pipeline] fetching the human data into {cfg.data.data_dir}")
         fetch_human_data(cfg.data.data_dir, cfg.data.source_path, progress=log)
     runners: dict[str, Callable[[Any], Any]] = {
-        "sp": train_ppo, "noop": train_population, "bc": train_human_models, "ppo_bc": train_single,
+        "sp": train_ppo, "noop": train_population, "bc": train_human_models, "ppo_bc": train_ppo,
     }
     for seed in cfg.seeds:
         stages = stage_configs(cfg, seed)
