@@ -14,6 +14,8 @@ import hashlib
 import os
 from typing import Any
 
+from hydra.experimental.callback import Callback
+
 from bnash import tracking
 
 PARENT_ENV = "BNASH_SWEEP_PARENT_RUN_ID"
@@ -21,7 +23,7 @@ JOB_KEY_TAG = "sweep_job_key"  # the readable key
 JOB_HASH_TAG = "sweep_job_hash"  # its hash: safe inside an MLflow filter string, whatever the quotes
 
 
-class MlflowSweepCallback:
+class MlflowSweepCallback(Callback):
     """Hydra callback: the parent MLflow run of a sweep.
 
     Args:
