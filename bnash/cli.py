@@ -11,6 +11,7 @@ import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
@@ -32,6 +33,8 @@ from bnash.config import (
 CONF_DIR = str(Path(__file__).resolve().parent.parent / "conf")
 
 register_configs()
+
+T = TypeVar("T")
 
 
 def _to_object(cfg: DictConfig) -> object:
@@ -74,14 +77,15 @@ def data_replay(cfg: DictConfig) -> None:
         sys.exit("bnash data replay: some transitions did not replay exactly")
 
 
-def _fail_fast(command: str, check: Callable[[], object]) -> None:
-    """Run ``check`` before any work starts; a bad value ends the command with its message."""
+def _fail_fast(command: str, check: Callable[[], T]) -> T:
+    """Run ``check`` before any work starts and return its result; a bad value ends the command
+    with its message."""
     from bnash.env.layouts import LayoutError
     from bnash.policies.artifact import PolicyArtifactError
     from bnash.train.ppo import TrainingError
 
     try:
-        check()
+        return check()
     except (TrainingError, LayoutError, PolicyArtifactError, ValueError) as err:
         sys.exit(f"bnash {command}: {err}")
 
@@ -155,6 +159,9 @@ def train_bc(cfg: DictConfig) -> None:
 
 @hydra.main(config_path=CONF_DIR, config_name="evaluate", version_base="1.3")
 def evaluate(cfg: DictConfig) -> None:
+    from hydra.core.hydra_config import HydraConfig
+
+    from bnash import sweeps
     from bnash.evaluate.experiment import check_players, evaluate_command, player_spec
     from bnash.train.ray_session import ray_session
 
@@ -162,10 +169,6 @@ def evaluate(cfg: DictConfig) -> None:
     assert isinstance(conf, EvaluateConfig)
     _fail_fast("evaluate", lambda: check_players(
         conf.env.layout, [player_spec(conf.agent), player_spec(conf.partner)], conf.seeds, conf.episodes_per_seed))
-    from hydra.core.hydra_config import HydraConfig
-
-    from bnash import sweeps
-
     hydra_cfg = HydraConfig.get()
     in_sweep = hydra_cfg.mode is not None and hydra_cfg.mode.name == "MULTIRUN"
     job_key = sweeps.job_key(list(hydra_cfg.overrides.task)) if in_sweep else None
@@ -184,7 +187,7 @@ def _player(node: object) -> PlayerConfig:
 
 @hydra.main(config_path=CONF_DIR, config_name="experiment", version_base="1.3")
 def experiment(cfg: DictConfig) -> None:
-    from bnash.evaluate.experiment import EvaluationConfigError, experiment_command
+    from bnash.evaluate.experiment import experiment_command, experiment_specs
     from bnash.train.ray_session import ray_session
 
     conf = _to_object(cfg)
@@ -192,11 +195,9 @@ def experiment(cfg: DictConfig) -> None:
     # OmegaConf leaves the players inside dict-of-list nodes untyped: type them against the schema.
     conf.conditions = {c: [_player(a) for a in agents] for c, agents in conf.conditions.items()}
     conf.partners = {n: _player(p) for n, p in conf.partners.items()}
-    try:
-        with ray_session(conf.ray) if conf.parallel else contextlib.nullcontext():
-            results = experiment_command(conf)
-    except EvaluationConfigError as err:
-        sys.exit(f"bnash experiment: {err}")
+    specs = _fail_fast("experiment", lambda: experiment_specs(conf))
+    with ray_session(conf.ray) if conf.parallel else contextlib.nullcontext():
+        results = experiment_command(conf, specs=specs)
     print(json.dumps(_flat_results(results)))
 
 

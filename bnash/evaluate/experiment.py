@@ -131,11 +131,16 @@ def evaluate_command(cfg: EvaluateConfig, log: Any = print, job_key: str | None 
             **{k: v for k, v in pairing_metrics(result).items() if k.startswith("bnash/")}}
 
 
-def experiment_command(cfg: ExperimentConfig, log: Any = print) -> dict[str, Any]:
-    """``bnash experiment``: every (experiment, condition, agent); returns the results dict."""
+Specs = tuple[dict[str, AgentSpec], dict[str, list[AgentSpec]]]
+
+
+def experiment_specs(cfg: ExperimentConfig) -> Specs:
+    """The partners and the agents of every condition, checked (models load) before any episode."""
     layout = load_layout(cfg.env.layout).name
     partners = {name: player_spec(p) for name, p in cfg.partners.items()}
     conditions = {c: [player_spec(a) for a in agents] for c, agents in cfg.conditions.items()}
+    if not partners or not conditions:
+        raise EvaluationConfigError("an experiment needs at least one partner and one condition")
     if cfg.bayes_nash:
         unknown = set(cfg.bayes_nash) - {f.name for f in dataclasses.fields(BayesNashSettings)}
         if unknown:
@@ -144,10 +149,18 @@ def experiment_command(cfg: ExperimentConfig, log: Any = print) -> dict[str, Any
             for spec in agents:
                 if spec.bayes_nash is not None:
                     spec.bayes_nash = dataclasses.replace(spec.bayes_nash, **cfg.bayes_nash)
-    if not partners or not conditions:
-        raise EvaluationConfigError("an experiment needs at least one partner and one condition")
     check_players(layout, [*partners.values(), *(a for agents in conditions.values() for a in agents)],
                   cfg.seeds, cfg.episodes_per_seed)
+    return partners, conditions
+
+
+def experiment_command(cfg: ExperimentConfig, log: Any = print, specs: Specs | None = None) -> dict[str, Any]:
+    """``bnash experiment``: every (experiment, condition, agent); returns the results dict.
+
+    ``specs`` are :func:`experiment_specs`' result when the caller has checked them already.
+    """
+    layout = load_layout(cfg.env.layout).name
+    partners, conditions = experiment_specs(cfg) if specs is None else specs
     out_dir = Path(cfg.output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     results: dict[str, dict[str, dict[str, dict[str, float]]]] = {}
