@@ -168,7 +168,8 @@ def evaluate(cfg: DictConfig) -> None:
     conf = _to_object(cfg)
     assert isinstance(conf, EvaluateConfig)
     _fail_fast("evaluate", lambda: check_players(
-        conf.env.layout, [player_spec(conf.agent), player_spec(conf.partner)], conf.seeds, conf.episodes_per_seed))
+        conf.env.layout, [player_spec(conf.agent, conf.models_root), player_spec(conf.partner, conf.models_root)],
+        conf.seeds, conf.episodes_per_seed))
     hydra_cfg = HydraConfig.get()
     in_sweep = hydra_cfg.mode is not None and hydra_cfg.mode.name == "MULTIRUN"
     job_key = sweeps.job_key(list(hydra_cfg.overrides.task)) if in_sweep else None

@@ -199,6 +199,7 @@ class EvaluateConfig:
     agent: PlayerConfig = field(default_factory=lambda: PlayerConfig(kind="bayes_nash"))
     partner: PlayerConfig = field(default_factory=lambda: PlayerConfig(policy="h_proxy"))
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])  # episode seeds (and model seeds where shipped)
+    models_root: str | None = None  # where shipped names resolve (<root>/<layout>/<name>_s<seed>.pt); None: bnash/models
     episodes_per_seed: int = 10  # episodes per seed, split evenly over the two positions
     parallel: bool = True  # run the (seed, position) units as Ray tasks when Ray has more than one CPU
     gif: bool = True  # log a GIF of one episode
@@ -218,6 +219,7 @@ class ExperimentConfig:
     partners: dict[str, PlayerConfig] = field(default_factory=dict)  # experiment name -> partner
     conditions: dict[str, list[PlayerConfig]] = field(default_factory=dict)  # condition -> agents
     bayes_nash: dict[str, Any] = field(default_factory=dict)  # settings applied to every Bayes-Nash agent, e.g. {k: 8}
+    models_root: str | None = None  # where shipped names resolve (<root>/<layout>/<name>_s<seed>.pt); None: bnash/models
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])
     episodes_per_seed: int = 10  # split evenly over the two positions
     parallel: bool = True

@@ -15,7 +15,6 @@ seed s. A stage whose files exist is skipped unless ``overwrite``. Ray must be i
 from __future__ import annotations
 
 import dataclasses
-import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -24,7 +23,6 @@ from bnash.config import PartnerConfig, PipelineConfig
 from bnash.data.fetch import fetch_human_data
 from bnash.data.trials import cache_dir
 from bnash.env.layouts import load_layout
-from bnash.policies.registry import MODELS_ENV
 from bnash.train.population import member_name, train_population
 from bnash.train.ppo import check_config, train_ppo
 
@@ -93,7 +91,6 @@ def run_pipeline(cfg: PipelineConfig, log: Any = print) -> dict[str, Any]:
             log(f"[pipeline] seed {seed}: training {stage}")
             runners[stage](stages[stage])
     # The experiment resolves the shipped names in this pipeline's models folder, seed by seed.
-    os.environ[MODELS_ENV] = str(Path(cfg.models_root).resolve())
-    experiment = dataclasses.replace(cfg.experiment, seeds=list(cfg.seeds),
+    experiment = dataclasses.replace(cfg.experiment, seeds=list(cfg.seeds), models_root=cfg.models_root,
                                      env=_on_layout(cfg.experiment.env, load_layout(cfg.layout).name))
     return experiment_command(experiment, log=log)

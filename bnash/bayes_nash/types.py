@@ -73,8 +73,11 @@ def default_type_spec(name: str) -> TypeSpec:
     )
 
 
-def load_types(specs: Sequence[TypeSpec | str], layout: str, seed: int = 0) -> list[PartnerType]:
-    """Load every type's policies for ``layout``; names become their default :class:`TypeSpec`.
+def load_types(
+    specs: Sequence[TypeSpec | str], layout: str, seed: int = 0, models_dir: str | None = None
+) -> list[PartnerType]:
+    """Load every type's policies for ``layout`` (shipped names from ``models_dir``, default the
+    shipped models); names become their default :class:`TypeSpec`.
 
     Raises:
         ValueError: for an empty type set, a repeated name, an unknown policy, or a policy trained
@@ -88,8 +91,8 @@ def load_types(specs: Sequence[TypeSpec | str], layout: str, seed: int = 0) -> l
         raise ValueError(f"the type set repeats a type: {names}")
     types = []
     for spec in resolved:
-        robot = resolve_policy(spec.robot, layout, seed)
-        human = resolve_policy(spec.human, layout, seed)
+        robot = resolve_policy(spec.robot, layout, seed, models_dir)
+        human = resolve_policy(spec.human, layout, seed, models_dir)
         for role, policy in (("robot", robot), ("human", human)):
             try:
                 policy.check_layout(layout)

@@ -46,7 +46,7 @@ class EvaluationConfigError(ValueError):
     """A bad evaluation config value, found before any episode runs."""
 
 
-def player_spec(cfg: PlayerConfig) -> AgentSpec:
+def player_spec(cfg: PlayerConfig, models_root: str | None = None) -> AgentSpec:
     """A :class:`AgentSpec` from a player config; a ``_target_`` class becomes a factory."""
     if cfg._target_:
         module_name, _, class_name = cfg._target_.rpartition(".")
@@ -66,10 +66,11 @@ def player_spec(cfg: PlayerConfig) -> AgentSpec:
 
         return AgentSpec(name=cfg.name or class_name, factory=factory)
     if cfg.kind == "bayes_nash":
-        return AgentSpec(name=cfg.name or "bayes_nash", bayes_nash=cfg.bayes_nash, types=list(cfg.types))
+        return AgentSpec(name=cfg.name or "bayes_nash", bayes_nash=cfg.bayes_nash, types=list(cfg.types),
+                         models_dir=models_root)
     if cfg.kind != "policy":
         raise EvaluationConfigError(f"player kind must be 'policy' or 'bayes_nash', got {cfg.kind!r}")
-    return AgentSpec(name=cfg.name or cfg.policy, policy=cfg.policy)
+    return AgentSpec(name=cfg.name or cfg.policy, policy=cfg.policy, models_dir=models_root)
 
 
 def check_players(layout: str, players: list[AgentSpec], seeds: list[int], episodes_per_seed: int) -> None:
@@ -107,7 +108,7 @@ def evaluate_command(cfg: EvaluateConfig, log: Any = print, job_key: str | None 
     In a sweep, ``job_key`` (the job's overrides) tags the run and ``parent_run_id`` is the
     sweep's run; with ``skip_finished`` a job whose run already FINISHED is skipped.
     """
-    agent, partner = player_spec(cfg.agent), player_spec(cfg.partner)
+    agent, partner = player_spec(cfg.agent, cfg.models_root), player_spec(cfg.partner, cfg.models_root)
     layout = load_layout(cfg.env.layout).name
     params = {"config": dataclasses.asdict(cfg), "agent": agent.name, "partner": partner.name}
     run_name = f"{agent.name}+{partner.name}" + (f" [{job_key}]" if job_key else "")
@@ -137,8 +138,8 @@ Specs = tuple[dict[str, AgentSpec], dict[str, list[AgentSpec]]]
 def experiment_specs(cfg: ExperimentConfig) -> Specs:
     """The partners and the agents of every condition, checked (models load) before any episode."""
     layout = load_layout(cfg.env.layout).name
-    partners = {name: player_spec(p) for name, p in cfg.partners.items()}
-    conditions = {c: [player_spec(a) for a in agents] for c, agents in cfg.conditions.items()}
+    partners = {name: player_spec(p, cfg.models_root) for name, p in cfg.partners.items()}
+    conditions = {c: [player_spec(a, cfg.models_root) for a in agents] for c, agents in cfg.conditions.items()}
     if not partners or not conditions:
         raise EvaluationConfigError("an experiment needs at least one partner and one condition")
     if cfg.bayes_nash:

@@ -45,6 +45,7 @@ class AgentSpec:
     bayes_nash: BayesNashSettings | None = None
     types: list[Any] = field(default_factory=list)
     factory: Callable[[str], Policy] | None = None
+    models_dir: str | None = None  # where shipped names resolve; None: bnash/models
 
     def build(self, layout: str, model_seed: int) -> Policy:
         if self.factory is not None:
@@ -52,9 +53,10 @@ class AgentSpec:
         elif self.bayes_nash is not None:
             self.bayes_nash.check()  # bad numbers are named before any model is loaded
             specs = [t if isinstance(t, str | TypeSpec) else TypeSpec(**t) for t in self.types]
-            policy = BayesNashAgent(load_types(specs, layout, model_seed), self.bayes_nash, layout, name=self.name)
+            types = load_types(specs, layout, model_seed, self.models_dir)
+            policy = BayesNashAgent(types, self.bayes_nash, layout, name=self.name)
         else:
-            policy = resolve_policy(self.policy, layout, model_seed)
+            policy = resolve_policy(self.policy, layout, model_seed, self.models_dir)
         policy.check_layout(layout)
         return policy
 
@@ -64,7 +66,7 @@ def model_seed_for(spec: AgentSpec, layout: str, seed: int) -> int:
     names = [spec.policy] if spec.bayes_nash is None else [
         t if isinstance(t, str) else (t.robot if isinstance(t, TypeSpec) else t["robot"]) for t in spec.types
     ]
-    ok = all(shipped_path(n, layout, seed).is_file() for n in names if isinstance(n, str))
+    ok = all(shipped_path(n, layout, seed, spec.models_dir).is_file() for n in names if isinstance(n, str))
     return seed if ok else 0
 
 

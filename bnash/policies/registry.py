@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import importlib
 import inspect
-import os
 import re
 from pathlib import Path
 from typing import Any
@@ -25,12 +24,6 @@ from bnash.policies.artifact import load_policy
 from bnash.policies.base import NoopPartner, Policy, StayPolicy, UniformRandomPolicy
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"  # the shipped models, one folder per layout
-MODELS_ENV = "BNASH_MODELS_DIR"  # points the shipped names at another models folder (bnash pipeline)
-
-
-def models_root() -> Path:
-    """Where shipped names resolve: ``$BNASH_MODELS_DIR`` if set, else ``bnash/models``."""
-    return Path(os.environ[MODELS_ENV]) if os.environ.get(MODELS_ENV) else MODELS_DIR
 SHIPPED_NAMES = ("ppo_sp", "ppo_noop0", "ppo_noop0.25", "ppo_noop0.5", "ppo_noop0.75", "ppo_noop1", "bc", "h_proxy", "ppo_bc")
 BASELINES = ("random", "stay")
 _NOOP = re.compile(r"^noop\((?P<base>.+),\s*(?P<p>[0-9.]+)\)$")
@@ -41,16 +34,17 @@ class UnknownPolicyError(ValueError):
     """A policy spec names nothing bnash can load."""
 
 
-def shipped_path(name: str, layout: str, seed: int = 0, models_dir: Path | None = None) -> Path:
-    """Where the shipped model ``name`` for ``layout`` and ``seed`` lives."""
-    models_dir = models_root() if models_dir is None else models_dir
+def shipped_path(name: str, layout: str, seed: int = 0, models_dir: str | Path | None = None) -> Path:
+    """Where the model ``name`` for ``layout`` and ``seed`` lives under ``models_dir`` (default:
+    the shipped ``bnash/models``)."""
+    models_dir = MODELS_DIR if models_dir is None else Path(models_dir)
     match = _SHIPPED_NOOP.match(name)
     if match:
         name = f"ppo_noop{float(match['p']):g}"
     return models_dir / layout / f"{name}_s{seed}.pt"
 
 
-def resolve_policy(spec: str, layout: str, seed: int = 0, models_dir: Path | None = None) -> Policy:
+def resolve_policy(spec: str, layout: str, seed: int = 0, models_dir: str | Path | None = None) -> Policy:
     """Load the policy ``spec`` names for ``layout``; see the module docstring for the forms.
 
     Raises:

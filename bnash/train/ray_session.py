@@ -22,7 +22,7 @@ def ray_session(cfg: RayConfig, torch_threads: int = 1) -> Iterator[None]:
         yield
         return
     env_vars = {"OMP_NUM_THREADS": str(torch_threads), "MKL_NUM_THREADS": str(torch_threads)}
-    # BNASH_* settings of this process (e.g. BNASH_MODELS_DIR, BNASH_DATA_DIR) hold in every worker.
+    # BNASH_* settings of this process (e.g. BNASH_DATA_DIR) hold in every worker.
     env_vars |= {k: v for k, v in os.environ.items() if k.startswith("BNASH_")}
     kwargs: dict[str, object] = {
         "include_dashboard": False,

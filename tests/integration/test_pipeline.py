@@ -16,9 +16,7 @@ TINY_PPO = ["train.total_env_steps=400", "train.train_batch_size=400", "train.mi
             "train.num_epochs=1", "train.num_env_runners=0", "train.num_envs_per_env_runner=1", "eval_episodes=2"]
 
 
-def test_pipeline_trains_every_stage_then_runs_the_experiments(human_data_dir: Path, tmp_path: Path, capsys,
-                                                                monkeypatch) -> None:
-    monkeypatch.delenv("BNASH_MODELS_DIR", raising=False)
+def test_pipeline_trains_every_stage_then_runs_the_experiments(human_data_dir: Path, tmp_path: Path, capsys) -> None:
     mlruns = tmp_path / "mlruns"
     stages = [f"{stage}.{o}" for stage in ("sp", "noop", "ppo_bc") for o in [*TINY_PPO, f"tracking.root={mlruns}"]]
     main(["pipeline", "seeds=[3]", f"models_root={tmp_path / 'models'}", f"run_root={tmp_path / 'runs'}",
@@ -32,6 +30,7 @@ def test_pipeline_trains_every_stage_then_runs_the_experiments(human_data_dir: P
     for name in names:
         assert load_policy(models / f"{name}_s3.pt").metadata["seed"] == 3, name
     assert load_policy(models / "ppo_bc_s3.pt").metadata["partner"] == "fixed"
+    # The experiment ran on these seed-3 models: its models folder holds no other seed to fall back to.
     results = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert set(results) >= {"exp2_h_proxy/with_human_data/Bayes-Nash", "exp1_ppo_sp/without_human_data/PPO_SP"}
     assert (tmp_path / "out" / "figure2_exp2_h_proxy.png").is_file()
