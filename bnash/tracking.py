@@ -196,12 +196,6 @@ def log_artifact(run_id: str, path: str | Path, artifact_path: str | None = None
     _retry(lambda: MlflowClient().log_artifact(run_id, str(path), artifact_path))
 
 
-def set_tags(run_id: str, tags: Mapping[str, str]) -> None:
-    client = MlflowClient()
-    for key, value in tags.items():
-        _retry(lambda k=key, v=value: client.set_tag(run_id, k, v))
-
-
 def get_run(run_id: str) -> Any:
     return MlflowClient().get_run(run_id)
 

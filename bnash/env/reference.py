@@ -24,9 +24,6 @@ REFERENCE_LAYOUT_NAMES = {
     "counter_circuit": "random3",
 }
 
-REFERENCE_ACTIONS: list[Any] = []
-
-
 def _overcooked() -> Any:
     try:
         from overcooked.mdp import actions as ref_actions

@@ -136,13 +136,6 @@ class BatchState:
     def concat(states: list[BatchState]) -> BatchState:
         return BatchState(states[0].layout, np.concatenate([s.data for s in states], axis=0))
 
-    def swap_players(self) -> BatchState:
-        """The same games with players 0 and 1 exchanged."""
-        data = self.data.copy()
-        for col in (CELL, DIR, HELD):
-            data[:, [col, col + 1]] = data[:, [col + 1, col]]
-        return BatchState(self.layout, data)
-
     def equal_games(self, other: BatchState, ignore_timestep: bool = False) -> np.ndarray:
         """``(B,)`` bool, whether each game equals the other batch's game."""
         same = self.data == other.data

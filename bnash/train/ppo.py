@@ -332,7 +332,7 @@ def train_ppo(cfg: PPOTrainConfig, parent_run_id: str | None = None, log: Any = 
         log(f"[{cfg.name}] resumed from {run_dir / 'checkpoint'} at iteration {iteration}, {env_steps:,} env steps")
     elif cfg.init_from:
         _init_learner_from(algo, cfg, cfg.init_from)
-    params = {"config": _config_dict(cfg), "git_commit": tracking.git_commit()}
+    params = {"config": asdict(cfg), "git_commit": tracking.git_commit()}
     try:
         with tracking.run(
             cfg.tracking.experiment,
@@ -419,6 +419,3 @@ def _checkpoint(algo: Any, cfg: PPOTrainConfig, run_dir: Path, iteration: int, e
     }
     (run_dir / PROGRESS_FILE).write_text(json.dumps(progress))
 
-
-def _config_dict(cfg: PPOTrainConfig) -> dict[str, Any]:
-    return asdict(cfg)
