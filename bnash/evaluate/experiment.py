@@ -97,8 +97,9 @@ def _runner(parallel: bool) -> Callable[..., Any] | None:
 
 
 def run_pairing(agent: AgentSpec, partner: AgentSpec, layout: str, seeds: list[int], episodes_per_seed: int,
-                horizon_steps: int, parallel: bool) -> PairingResult:
-    return evaluate_pairing(agent, partner, layout, seeds, episodes_per_seed // 2, horizon_steps, _runner(parallel))
+                horizon_steps: int, parallel: bool, gif: bool) -> PairingResult:
+    return evaluate_pairing(agent, partner, layout, seeds, episodes_per_seed // 2, horizon_steps, _runner(parallel),
+                            keep_first_states=gif)
 
 
 def evaluate_command(cfg: EvaluateConfig, log: Any = print, job_key: str | None = None,
@@ -121,9 +122,9 @@ def evaluate_command(cfg: EvaluateConfig, log: Any = print, job_key: str | None 
     start = time.time()
     with tracking.run(cfg.tracking.experiment, run_name, params=params, root=cfg.tracking.root, tags=tags,
                       parent_run_id=parent_run_id) as run_id:
-        result = run_pairing(agent, partner, layout, cfg.seeds, cfg.episodes_per_seed, cfg.env.horizon_steps, cfg.parallel)
-        files = write_pairing_artifacts(result, Path(cfg.output_dir) / run_id, agent, partner, layout,
-                                        cfg.env.horizon_steps, cfg.gif)
+        result = run_pairing(agent, partner, layout, cfg.seeds, cfg.episodes_per_seed, cfg.env.horizon_steps, cfg.parallel,
+                             cfg.gif)
+        files = write_pairing_artifacts(result, Path(cfg.output_dir) / run_id, layout, cfg.gif)
         log_pairing(run_id, result, files)
     mean, stderr = result.summary()
     log(f"{run_name} on {layout}: sparse return {mean:.1f} ± {stderr:.1f} over {len(cfg.seeds)} seeds"
@@ -182,9 +183,9 @@ def experiment_command(cfg: ExperimentConfig, log: Any = print, specs: Specs | N
                                       params=child_params, root=cfg.tracking.root, parent_run_id=parent_id,
                                       tags={"kind": "experiment_pairing", "condition": condition}) as run_id:
                         result = run_pairing(agent, partner, layout, cfg.seeds, cfg.episodes_per_seed,
-                                             cfg.env.horizon_steps, cfg.parallel)
-                        files = write_pairing_artifacts(result, out_dir / exp_name / condition / agent.name, agent,
-                                                        partner, layout, cfg.env.horizon_steps, cfg.gif)
+                                             cfg.env.horizon_steps, cfg.parallel, cfg.gif)
+                        files = write_pairing_artifacts(result, out_dir / exp_name / condition / agent.name, layout,
+                                                        cfg.gif)
                         log_pairing(run_id, result, files)
                     mean, stderr = result.summary()
                     chart.setdefault(condition, {})[agent.name] = (mean, stderr)

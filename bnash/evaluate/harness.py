@@ -156,11 +156,21 @@ def evaluate_pairing(
     episodes_per_unit: int,
     horizon_steps: int,
     run_units: Callable[..., list[UnitResult]] | None = None,
+    keep_first_states: bool = False,
 ) -> PairingResult:
-    """Evaluate a pairing over every (seed, position) unit; ``run_units`` may run them in parallel."""
+    """Evaluate a pairing over every (seed, position) unit; ``run_units`` may run them in parallel.
+
+    With ``keep_first_states`` the first unit keeps the states of its first episode (for a GIF);
+    keeping them changes no result.
+    """
     todo = units_of(seeds)
     if run_units is None:
-        units = [run_unit(agent, partner, layout, s, p, episodes_per_unit, horizon_steps) for s, p in todo]
+        units = [
+            run_unit(agent, partner, layout, s, p, episodes_per_unit, horizon_steps, keep_states=keep_first_states and i == 0)
+            for i, (s, p) in enumerate(todo)
+        ]
+    elif keep_first_states:
+        units = run_units(agent, partner, layout, todo, episodes_per_unit, horizon_steps, keep_first_states=True)
     else:
         units = run_units(agent, partner, layout, todo, episodes_per_unit, horizon_steps)
     return PairingResult(agent.name, partner.name, units)

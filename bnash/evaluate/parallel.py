@@ -16,8 +16,12 @@ def ray_unit_runner(num_cpus_per_unit: float = 1.0) -> Callable[..., list[UnitRe
     task = ray.remote(num_cpus=num_cpus_per_unit, max_retries=0)(run_unit)
 
     def run_units(agent: AgentSpec, partner: AgentSpec, layout: str, todo: Sequence[tuple[int, str]],
-                  episodes_per_unit: int, horizon_steps: int) -> list[UnitResult]:
-        futures = [task.remote(agent, partner, layout, s, p, episodes_per_unit, horizon_steps) for s, p in todo]
+                  episodes_per_unit: int, horizon_steps: int, keep_first_states: bool = False) -> list[UnitResult]:
+        futures = [
+            task.remote(agent, partner, layout, s, p, episodes_per_unit, horizon_steps,  # type: ignore[call-arg]
+                        keep_first_states and i == 0)  # (Ray's stubs type at most 6 task arguments)
+            for i, (s, p) in enumerate(todo)
+        ]
         return list(ray.get(futures))
 
     return run_units

@@ -18,7 +18,7 @@ from bnash import tracking
 from bnash.env.layouts import load_layout
 from bnash.env.render import episode_gif
 from bnash.evaluate.figures import belief_trace_png
-from bnash.evaluate.harness import AgentSpec, PairingResult, run_unit
+from bnash.evaluate.harness import PairingResult
 
 
 def pairing_metrics(result: PairingResult) -> dict[str, float]:
@@ -37,9 +37,8 @@ def pairing_metrics(result: PairingResult) -> dict[str, float]:
     return metrics
 
 
-def write_pairing_artifacts(result: PairingResult, out_dir: Path, agent: AgentSpec, partner: AgentSpec,
-                            layout: str, horizon_steps: int, gif: bool) -> list[Path]:
-    """Per-episode returns (JSON), belief traces (PNG + .npy) and one episode GIF."""
+def write_pairing_artifacts(result: PairingResult, out_dir: Path, layout: str, gif: bool) -> list[Path]:
+    """Per-episode returns (JSON), belief traces (PNG + .npy) and a GIF of the first evaluated episode."""
     out_dir.mkdir(parents=True, exist_ok=True)
     files = []
     returns = {f"seed{u.seed}/{u.position}": u.sparse_returns for u in result.units}
@@ -53,10 +52,10 @@ def write_pairing_artifacts(result: PairingResult, out_dir: Path, agent: AgentSp
         files.append(belief_trace_png(first["belief_trace"], first["type_names"], out_dir / "belief_trace.png",
                                       f"{result.agent} with {result.partner}: seed {unit.seed}, {unit.position}"))
     if gif:
-        seed, position = result.units[0].seed, result.units[0].position
-        one = run_unit(agent, partner, layout, seed, position, 1, horizon_steps, keep_states=True)
-        assert one.states is not None
-        files.append(episode_gif(load_layout(layout), one.states, out_dir / "episode.gif", fps=8))
+        states = result.units[0].states
+        if states is None:
+            raise ValueError("a GIF needs the first unit's states: evaluate with keep_first_states=True")
+        files.append(episode_gif(load_layout(layout), states, out_dir / "episode.gif", fps=8))
     return files
 
 
