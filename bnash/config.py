@@ -162,7 +162,9 @@ class BCTrainConfig:
     patience: int = 10  # stop after this many epochs without a lower validation loss
     batch_size: int = 64  # rows per Adam step
     lr: float = 1e-3  # Adam learning rate
-    hidden: list[int] = field(default_factory=lambda: [64, 64])  # MLP widths on the compact features
+    hidden: list[int] = field(default_factory=lambda: [64, 64])  # MLP widths (2019: 64-64)
+    observation: str = "featurize_2019"  # featurize_2019 (the 2019 models'), featurize_2019_counters, features (compact)
+    history: str = "none"  # none, or prev_action: also the player's own previous action (beyond 2019)
     val_fraction: float = 0.15  # share of the games held out for validation (at least one game)
     unstuck: bool = True  # the exported models play with the 2019 unstuck rule by default
     horizon_steps: int = 400  # episode length of the encoding's time-left feature
@@ -171,6 +173,7 @@ class BCTrainConfig:
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     which: list[str] = field(default_factory=lambda: ["bc", "h_proxy"])  # bc: train split; h_proxy: test split
     torch_threads: int = 1  # torch threads (2 cores are shared by everything)
+    overwrite: bool = False  # replace existing files in export_dir
 
 
 @dataclass

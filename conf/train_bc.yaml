@@ -14,11 +14,14 @@ patience: 10
 batch_size: 64
 lr: 0.001
 hidden: [64, 64]
+observation: featurize_2019  # the 2019 featurize_state; features = bnash's compact features
+history: none                # prev_action adds the player's own previous action (beyond 2019)
 val_fraction: 0.15           # of the games; at least one game is held out
 unstuck: true                # the exported models play with the 2019 unstuck rule by default
 which: [bc, h_proxy]
 run_dir: runs/bc/${layout}/seed${seed}
 export_dir: null             # e.g. bnash/models/cramped_room (writes bc_s0.pt and h_proxy_s0.pt)
+overwrite: false             # replace models already in export_dir
 
 hydra:
   run:

@@ -98,5 +98,10 @@ def load_types(
                 policy.check_layout(layout)
             except ValueError as err:
                 raise ValueError(f"type {spec.name!r}, {role} policy: {err}") from err
+            if not policy.history_free:
+                raise ValueError(
+                    f"type {spec.name!r}, {role} policy {getattr(spec, role)!r} depends on its own past actions"
+                    " (history=prev_action); a type's model must be history-free: use a model trained with history=none"
+                )
         types.append(PartnerType(spec.name, robot, human))
     return types

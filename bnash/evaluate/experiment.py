@@ -22,7 +22,7 @@ from bnash import sweeps, tracking
 from bnash.bayes_nash.agent import BayesNashSettings
 from bnash.config import EvaluateConfig, ExperimentConfig, PlayerConfig
 from bnash.env.layouts import load_layout
-from bnash.evaluate.figures import results_bar_chart
+from bnash.plots import results_bar_chart
 from bnash.evaluate.harness import AgentSpec, PairingResult, evaluate_pairing, model_seed_for
 from bnash.evaluate.parallel import ray_unit_runner
 from bnash.evaluate.report import format_table, log_pairing, pairing_metrics, write_pairing_artifacts

@@ -17,7 +17,7 @@ import numpy as np
 from bnash import tracking
 from bnash.env.layouts import load_layout
 from bnash.env.render import episode_gif
-from bnash.evaluate.figures import belief_trace_png
+from bnash.plots import belief_trace_png
 from bnash.evaluate.harness import PairingResult
 
 

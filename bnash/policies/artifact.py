@@ -6,7 +6,9 @@ A policy file (``.pt``) is a dict of plain values and tensors, read with
 - ``format``/``version``: ``"bnash-policy"``, 1;
 - ``name``, ``kind`` (``ppo_sp``, ``ppo_noop``, ``bc``, ...);
 - ``net_spec``: the :class:`~bnash.policies.nets.NetSpec`;
-- ``encoding``: ``{"observation", "layout", "horizon_steps"}``, how observations are made;
+- ``encoding``: ``{"observation", "layout", "horizon_steps"}``, how observations are made
+  (``observation`` is a kind of ``bnash.env.observations``; files written before the 2019
+  features existed say ``"features"`` or ``"grid"`` and load unchanged);
 - ``state_dict``: the network's weights;
 - ``metadata``: seed, training steps, git commit, anything else the trainer records.
 """
@@ -20,8 +22,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from bnash.env.encoding import Encoder
+from bnash.env import constants as C
 from bnash.env.layouts import load_layout
+from bnash.env.observations import Observer
 from bnash.env.state import BatchState
 from bnash.policies.base import Policy
 from bnash.policies.nets import NetSpec, PolicyNet
@@ -41,9 +44,11 @@ class EncodingSpec:
     observation: str
     layout: str
     horizon_steps: int = 400
+    history: str = "none"  # "prev_action": the observation ends with the one-hot of the own previous action
 
     def to_dict(self) -> dict[str, Any]:
-        return {"observation": self.observation, "layout": self.layout, "horizon_steps": self.horizon_steps}
+        return {"observation": self.observation, "layout": self.layout, "horizon_steps": self.horizon_steps,
+                "history": self.history}
 
 
 @dataclass
@@ -69,13 +74,28 @@ class TorchPolicy(Policy):
     def __post_init__(self) -> None:
         self.layout_name = self.encoding.layout
         self.net.eval()
-        self._encoder = Encoder(load_layout(self.encoding.layout), self.encoding.horizon_steps)
+        self._observer = Observer(load_layout(self.encoding.layout), self.encoding.observation, self.encoding.horizon_steps)
+        if self.encoding.history not in ("none", "prev_action"):
+            raise ValueError(f"unknown history {self.encoding.history!r}; known: 'none', 'prev_action'")
+        self.history_free = self.encoding.history == "none"
+        self._previous: dict[int, np.ndarray] = {}  # seat -> (B,) own previous action (history models)
+
+    def reset(self) -> None:
+        self._previous.clear()
+
+    def observe(self, state: BatchState, joint_actions: np.ndarray, seat: int) -> None:
+        if not self.history_free:
+            self._previous[seat] = np.asarray(joint_actions[:, seat], dtype=np.int64).copy()
 
     def observations(self, state: BatchState, seat: int) -> np.ndarray:
         """``(B, *obs_shape)`` the observations of the player in ``seat``."""
-        if self.encoding.observation == "features":
-            return self._encoder.features(state)[:, seat]
-        return self._encoder.grid(state)[:, seat]
+        obs = self._observer.encode(state)[:, seat]
+        if self.history_free:
+            return obs
+        previous = self._previous.get(seat)
+        if previous is None or previous.shape[0] != state.num_games:
+            previous = np.full(state.num_games, C.STAY, dtype=np.int64)  # an episode starts after a STAY
+        return np.concatenate([obs, np.eye(C.NUM_ACTIONS, dtype=np.float32)[previous]], axis=1)
 
     def logits(self, obs: np.ndarray) -> np.ndarray:
         with torch.no_grad():
@@ -146,7 +166,7 @@ def load_policy(path: str | Path, greedy: bool = False) -> TorchPolicy:
         net = PolicyNet(spec)
         net.load_state_dict(payload["state_dict"])
         enc = payload["encoding"]
-        encoding = EncodingSpec(enc["observation"], enc["layout"], int(enc["horizon_steps"]))
+        encoding = EncodingSpec(enc["observation"], enc["layout"], int(enc["horizon_steps"]), str(enc.get("history", "none")))
     except (KeyError, RuntimeError, ValueError, TypeError) as err:
         raise PolicyArtifactError(f"policy file {str(path)!r} is incompatible with this bnash: {err}") from err
     return TorchPolicy(

@@ -32,6 +32,9 @@ class Policy(ABC):
 
     name: str = "policy"
     layout_name: str | None = None
+    #: Whether ``action_probs`` depends on the state alone. A policy that also reads its own past
+    #: (through ``observe``) can act and be evaluated, but cannot be a Bayes-Nash type's model.
+    history_free: bool = True
 
     def reset(self) -> None:
         """Start a new episode: forget any history."""
@@ -96,6 +99,7 @@ class NoopPartner(Policy):
         self.noop_prob = float(noop_prob)
         self.name = name or f"{base.name}+noop{noop_prob:g}"
         self.layout_name = base.layout_name
+        self.history_free = base.history_free
 
     def reset(self) -> None:
         self.base.reset()

@@ -13,8 +13,7 @@ import torch
 from torch import nn
 
 from bnash.env import constants as C
-
-OBSERVATION_KINDS = ("features", "grid")
+from bnash.env.observations import check_kind
 
 
 @dataclass(frozen=True)
@@ -22,8 +21,8 @@ class NetSpec:
     """Architecture of a :class:`PolicyNet`.
 
     Attributes:
-        observation: ``"features"`` (an MLP on the compact features) or ``"grid"`` (a CNN on the
-            lossless grid, then the MLP).
+        observation: the observation kind (``bnash.env.observations``): ``"grid"`` gets a CNN on
+            the lossless grid, then the MLP; the vector kinds get the MLP alone.
         obs_shape: ``(F,)`` or ``(22, height, width)``.
         hidden: widths of the dense layers.
         conv_filters: filters of each same-padded conv layer (grid only); kernels 5, then 3.
@@ -39,9 +38,8 @@ class NetSpec:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.observation not in OBSERVATION_KINDS:
-            raise ValueError(f"observation must be one of {OBSERVATION_KINDS}, got {self.observation!r}")
-        want = 1 if self.observation == "features" else 3
+        check_kind(self.observation)
+        want = 3 if self.observation == "grid" else 1
         if len(self.obs_shape) != want:
             raise ValueError(f"{self.observation} observations have {want}-d shapes, got {self.obs_shape}")
         if not self.hidden or min(self.hidden) < 1:

@@ -61,6 +61,7 @@ class UnstuckPolicy(Policy):
         self.window = int(window)
         self.name = base.name
         self.layout_name = base.layout_name
+        self.history_free = base.history_free
         self._history: dict[int, _SeatHistory] = {}
 
     def reset(self) -> None:

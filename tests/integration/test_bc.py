@@ -14,7 +14,8 @@ from bnash.data.trials import HumanDataError, load_trials
 from bnash.env import constants as C
 from bnash.env.encoding import Encoder
 from bnash.env.layouts import load_layout
-from bnash.env.state import BatchState
+from bnash.env.observations import Observer
+from bnash.env.state import BatchState, start_state
 from bnash.policies.artifact import EncodingSpec, load_policy, save_policy
 from bnash.policies.nets import NetSpec, PolicyNet
 from bnash.policies.unstuck import UnstuckPolicy, load_human_model
@@ -41,10 +42,49 @@ def test_dataset_holds_both_seats_with_ego_centric_observations(human_data_dir: 
     assert len(train_data) == 2 * n and (train_data.seat[:n] == 0).all() and (train_data.seat[n:] == 1).all()
     assert np.array_equal(train_data.actions[:n], trials.joint_action[:, 0])
     assert np.array_equal(train_data.actions[n:], trials.joint_action[:, 1])
+    feats = Observer(trials.layout, "featurize_2019").encode(trials.states())  # the default: the 2019 features
+    assert train_data.obs.shape[1] == 96
+    assert np.array_equal(train_data.obs[:n], feats[:, 0]) and np.array_equal(train_data.obs[n:], feats[:, 1])
+    assert 0.65 < (train_data.actions == C.STAY).mean() < 0.8  # humans mostly wait (~72%)
+    compact = human_dataset(trials, observation="features")
     early = np.flatnonzero(trials.step < C.DEFAULT_HORIZON_STEPS)  # unfolded timestep: the plain encoding
     feats = Encoder(trials.layout).features(trials.states().select(early))
-    assert np.array_equal(train_data.obs[early], feats[:, 0]) and np.array_equal(train_data.obs[n + early], feats[:, 1])
-    assert 0.65 < (train_data.actions == C.STAY).mean() < 0.8  # humans mostly wait (~72%)
+    assert np.array_equal(compact.obs[early], feats[:, 0]) and np.array_equal(compact.obs[n + early], feats[:, 1])
+
+
+def test_prev_action_history_appends_the_own_previous_action(human_data_dir: Path, train_data: BCDataset) -> None:
+    trials = load_trials(human_data_dir, LAYOUT, "train")
+    n = trials.num_transitions
+    data = human_dataset(trials, history="prev_action")
+    assert data.obs.shape[1] == train_data.obs.shape[1] + C.NUM_ACTIONS
+    assert np.array_equal(data.obs[:, :96], train_data.obs)
+    prev = data.obs[:, 96:].argmax(axis=1)
+    first = np.flatnonzero(trials.step == 0)
+    assert (prev[first] == C.STAY).all() and (prev[n + first] == C.STAY).all()
+    later = np.flatnonzero(trials.step > 0)
+    assert np.array_equal(prev[later], trials.joint_action[later - 1, 0])
+    assert np.array_equal(prev[n + later], trials.joint_action[later - 1, 1])
+
+
+def test_a_history_policy_reads_its_own_last_action_and_cannot_be_a_type(tmp_path: Path) -> None:
+    layout = load_layout(LAYOUT)
+    torch.manual_seed(0)
+    net = PolicyNet(NetSpec("featurize_2019", (96 + C.NUM_ACTIONS,)))
+    path = save_policy(tmp_path / "h.pt", net, EncodingSpec("featurize_2019", LAYOUT, history="prev_action"),
+                       name="h", kind="h_proxy")
+    policy = load_policy(path)
+    assert not policy.history_free
+    state = BatchState(layout, np.repeat(start_state(layout).data, 2, axis=0))
+    before = policy.observations(state, 0)
+    assert (before[:, 96:].argmax(axis=1) == C.STAY).all()
+    policy.observe(state, np.array([[C.NORTH, C.STAY], [C.INTERACT, C.STAY]]), 0)
+    assert policy.observations(state, 0)[:, 96:].argmax(axis=1).tolist() == [C.NORTH, C.INTERACT]
+    policy.reset()
+    assert (policy.observations(state, 0)[:, 96:].argmax(axis=1) == C.STAY).all()
+    from bnash.bayes_nash.types import TypeSpec, load_types
+
+    with pytest.raises(ValueError, match="history-free"):
+        load_types([TypeSpec("t", "ppo_sp", str(path))], LAYOUT)
 
 
 def test_one_epoch_lowers_the_training_loss_and_the_export_loads_back_identically(
@@ -53,12 +93,12 @@ def test_one_epoch_lowers_the_training_loss_and_the_export_loads_back_identicall
     small = train_data.select(train_data.step < 150)  # 8 games x 150 steps x 2 seats
     parts = split_validation(small, 0.15, seed=0)
     torch.manual_seed(0)  # fit_bc seeds the same way: these are its initial weights
-    start = PolicyNet(NetSpec("features", (small.obs.shape[1],), hidden=(64, 64)))
+    start = PolicyNet(NetSpec("featurize_2019", (small.obs.shape[1],), hidden=(64, 64)))
     fit = fit_bc(parts.train, parts.val, max_epochs=1, seed=0)
     assert fit.epochs == 1 and fit.best_epoch == 1 and len(fit.history) == 1
     assert score(fit.net, parts.train).loss < score(start, parts.train).loss - 0.05
 
-    path = save_policy(tmp_path / "bc.pt", fit.net, EncodingSpec("features", LAYOUT), name="bc", kind="bc",
+    path = save_policy(tmp_path / "bc.pt", fit.net, EncodingSpec("featurize_2019", LAYOUT), name="bc", kind="bc",
                        metadata={"unstuck": True})
     loaded = load_policy(path)
     with torch.no_grad():
@@ -113,6 +153,7 @@ def test_train_bc_logs_runs_and_exports_loadable_bc_and_h_proxy(human_data_dir: 
         meta = policy.metadata
         assert policy.kind == name and meta["split"] == split and meta["epochs"] == 2 and meta["unstuck"] is True
         assert meta["layout"] == LAYOUT and meta["seed"] == 0 and 0 < meta["val_accuracy"] <= 1 and meta["git_commit"]
+        assert policy.encoding.observation == "featurize_2019" and meta["observation"] == "featurize_2019"
         assert isinstance(load_human_model(export / f"{name}_s0.pt"), UnstuckPolicy)
         out = tmp_path / "run" / name
         for artifact in ("learning_curve.png", "confusion.png", "confusion.json", "policy.pt"):
@@ -152,6 +193,18 @@ def test_a_layout_without_human_data_lists_those_with_data(human_data_dir: Path,
     ("hidden=[64,0]", "hidden must list positive layer widths"),
     ("which=[bc,ppo]", "which must list distinct models among ['bc', 'h_proxy']"),
     ("layout=nowhere", "unknown layout 'nowhere'; known layouts: "),
+    ("observation=pixels", "observation must be one of"),
+    ("observation=grid", "observation must be one of ['featurize_2019', 'featurize_2019_counters', 'features']"),
+    ("history=lstm", "history must be one of ['none', 'prev_action'], got 'lstm'"),
 ])
 def test_bad_values_name_the_key(human_data_dir: Path, tmp_path: Path, override: str, message: str) -> None:
     assert message in _exit_message([f"data_dir={human_data_dir}", override], tmp_path)
+
+
+def test_an_existing_export_is_not_overwritten(human_data_dir: Path, tmp_path: Path) -> None:
+    export = tmp_path / "models"
+    export.mkdir()
+    (export / "bc_s0.pt").write_bytes(b"keep me")
+    message = _exit_message([f"data_dir={human_data_dir}", f"export_dir={export}", "which=[bc]"], tmp_path)
+    assert "bc_s0.pt exists; pass overwrite=true" in message
+    assert (export / "bc_s0.pt").read_bytes() == b"keep me"

@@ -1,0 +1,148 @@
+"""Every figure bnash draws, in one module (matplotlib, Agg): training curves, the human models'
+confusion matrices, belief traces and the results bar charts.
+
+Neutral ground: ``train/`` and ``evaluate/`` both import it, and it imports neither.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from bnash.env import constants as C
+
+
+def belief_trace_png(trace: np.ndarray, type_names: Sequence[str], path: str | Path, title: str = "") -> Path:
+    """Stacked belief over types against the timestep: ``trace`` is ``(T + 1, num_types)``."""
+    path = Path(path)
+    fig, ax = plt.subplots(figsize=(8, 3))
+    steps = np.arange(trace.shape[0])
+    ax.stackplot(steps, trace.T, labels=list(type_names), alpha=0.85)
+    ax.set_xlim(0, max(1, trace.shape[0] - 1))
+    ax.set_ylim(0, 1)
+    ax.set_xlabel("timestep")
+    ax.set_ylabel("belief")
+    ax.set_title(title or "belief over partner types")
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def results_bar_chart(
+    results: Mapping[str, Mapping[str, tuple[float, float]]],
+    path: str | Path,
+    title: str,
+    reference_lines: Mapping[str, float] | None = None,
+) -> Path:
+    """Grouped bars: ``results[condition][agent] = (mean, stderr)``; error bars are standard errors."""
+    path = Path(path)
+    conditions = list(results)
+    fig, ax = plt.subplots(figsize=(max(6, 3 * len(conditions)), 4))
+    width = 0.8 / max(len(r) for r in results.values())
+    # One colour per agent across conditions, so the same agent reads the same in every group.
+    names = list(dict.fromkeys(agent for r in results.values() for agent in r))
+    colours = {name: plt.get_cmap("tab10")(i % 10) for i, name in enumerate(names)}
+    labelled: set[str] = set()
+    for c, condition in enumerate(conditions):
+        for a, (agent, (mean, stderr)) in enumerate(results[condition].items()):
+            x = c + (a - (len(results[condition]) - 1) / 2) * width
+            ax.bar(x, mean, width * 0.95, yerr=stderr, capsize=4, color=colours[agent],
+                   label=None if agent in labelled else agent)
+            labelled.add(agent)
+            ax.text(x, mean + stderr + 2, f"{mean:.0f}", ha="center", fontsize=8)
+    for label, value in (reference_lines or {}).items():
+        ax.axhline(value, ls="--", lw=1, color="grey")
+        ax.text(len(conditions) - 0.5, value, label, fontsize=7, va="bottom", ha="right", color="grey")
+    ax.set_xticks(range(len(conditions)), conditions)
+    ax.set_ylabel("sparse team return per episode")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def bc_learning_curve_png(history: Sequence[Mapping[str, float]], best_epoch: int, stay_share: float, path: str | Path,
+                          title: str) -> Path:
+    """Loss and accuracy per epoch (train and validation), the best epoch and the always-STAY line."""
+    path = Path(path)
+    epochs = [h["epoch"] for h in history]
+    fig, (ax_loss, ax_acc) = plt.subplots(1, 2, figsize=(10, 4))
+    ax_loss.plot(epochs, [h["bc/train_loss"] for h in history], label="train")
+    ax_loss.plot(epochs, [h["bc/val_loss"] for h in history], label="validation")
+    ax_loss.set_ylabel("cross-entropy")
+    ax_acc.plot(epochs, [h["bc/train_accuracy"] for h in history], label="train")
+    ax_acc.plot(epochs, [h["bc/val_accuracy"] for h in history], label="validation")
+    ax_acc.plot(epochs, [h["bc/val_accuracy_non_stay"] for h in history], label="validation, non-STAY rows")
+    ax_acc.axhline(stay_share, color="k", ls=":", label=f"always STAY ({stay_share:.2f})")
+    ax_acc.set_ylabel("accuracy")
+    ax_acc.set_ylim(0, 1)
+    for ax in (ax_loss, ax_acc):
+        ax.axvline(best_epoch, color="grey", ls="--", lw=0.8)
+        ax.set_xlabel("epoch")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def confusion_png(confusion: np.ndarray, path: str | Path, title: str) -> Path:
+    """Heatmap of the row-normalised confusion matrix (logged x predicted), counts in the cells."""
+    path = Path(path)
+    share = confusion / np.maximum(confusion.sum(axis=1, keepdims=True), 1)
+    fig, ax = plt.subplots(figsize=(6, 5))
+    image = ax.imshow(share, cmap="Blues", vmin=0, vmax=1)
+    for i in range(confusion.shape[0]):
+        for j in range(confusion.shape[1]):
+            ax.text(j, i, f"{share[i, j]:.2f}\n{confusion[i, j]}", ha="center", va="center", fontsize=7,
+                    color="white" if share[i, j] > 0.5 else "black")
+    ax.set_xticks(range(C.NUM_ACTIONS), C.ACTION_NAMES, rotation=30)
+    ax.set_yticks(range(C.NUM_ACTIONS), C.ACTION_NAMES)
+    ax.set_xlabel("predicted (most likely)")
+    ax.set_ylabel("logged human action")
+    ax.set_title(title)
+    fig.colorbar(image, ax=ax, label="share of the logged action's rows")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def ppo_learning_curve_png(history: Sequence[Mapping[str, float]], path: str | Path, title: str) -> Path:
+    """Sparse and shaped return against env steps, with the shaping factor (and partner share)."""
+    path = Path(path)
+    steps = [h["env_steps"] for h in history]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot(steps, [h["train/sparse_return"] for h in history], label="sparse return (team)")
+    ax.plot(steps, [h["train/shaped_return"] for h in history], label="shaped return (both agents)", alpha=0.7)
+    schedules = [(k, label) for k, label in (("train/shaping_factor", "shaping factor"),
+                                             ("train/partner_share", "partner share")) if any(k in h for h in history)]
+    if schedules:
+        ax2 = ax.twinx()
+        for (key, label), style in zip(schedules, ("k:", "k--"), strict=False):
+            ax2.plot(steps, [h.get(key, float("nan")) for h in history], style, label=label)
+        ax2.set_ylabel("factor")
+        ax2.set_ylim(0, 1.05)
+        ax2.legend(loc="lower right", fontsize=8)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("return per 400-step episode")
+    ax.set_title(title)
+    ax.legend(loc="upper left")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

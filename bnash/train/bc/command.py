@@ -1,0 +1,150 @@
+"""``bnash train bc``: clone each human model, track it in MLflow and export its policy file."""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from bnash import tracking
+from bnash.config import BCTrainConfig
+from bnash.data.trials import load_trials
+from bnash.env.layouts import load_layout
+from bnash.env.observations import check_kind
+from bnash.policies.artifact import EncodingSpec, save_policy
+from bnash.train.bc import report
+from bnash.train.bc.data import ValidationSplit, check_history, human_dataset, split_validation, validation_mask
+from bnash.train.bc.fit import EpochResult, fit_bc, score
+
+#: Which split each human model is fitted on.
+MODEL_SPLITS: dict[str, str] = {"bc": "train", "h_proxy": "test"}
+#: Observation kinds a human model can be cloned on (vectors for the 2019 MLP).
+HUMAN_MODEL_OBSERVATIONS = ("featurize_2019", "featurize_2019_counters", "features")
+
+
+def export_path(cfg: BCTrainConfig, model: str) -> Path | None:
+    return Path(cfg.export_dir) / f"{model}_s{cfg.seed}.pt" if cfg.export_dir else None
+
+
+def check_config(cfg: BCTrainConfig) -> None:
+    """Fail fast, before any work, on a bad value; the message names the key and what is allowed.
+
+    Also loads the human data of every requested model and checks its validation split, so a
+    missing cache (the message says how to fetch it), a layout without human data (the message
+    lists those with data) or an empty split ends the command before training starts; and refuses
+    to overwrite an exported model unless ``overwrite``.
+    """
+    layout = load_layout(cfg.layout)  # LayoutError lists the known layouts
+    for key in ("max_epochs", "patience", "batch_size", "horizon_steps", "torch_threads"):
+        if getattr(cfg, key) < 1:
+            raise ValueError(f"{key} must be a positive integer, got {getattr(cfg, key)}")
+    if not (cfg.lr > 0 and math.isfinite(cfg.lr)):
+        raise ValueError(f"lr must be a positive number, got {cfg.lr}")
+    if not 0.0 < cfg.val_fraction < 1.0:
+        raise ValueError(f"val_fraction must be in (0, 1), got {cfg.val_fraction}")
+    if not cfg.hidden or min(cfg.hidden) < 1:
+        raise ValueError(f"hidden must list positive layer widths, got {list(cfg.hidden)}")
+    if check_kind(cfg.observation) not in HUMAN_MODEL_OBSERVATIONS:
+        raise ValueError(f"observation must be one of {list(HUMAN_MODEL_OBSERVATIONS)}, got {cfg.observation!r}")
+    check_history(cfg.history)
+    unknown = [w for w in cfg.which if w not in MODEL_SPLITS]
+    if not cfg.which or unknown or len(set(cfg.which)) != len(cfg.which):
+        raise ValueError(f"which must list distinct models among {list(MODEL_SPLITS)}, got {list(cfg.which)}")
+    from bnash.env.observations import Observer
+
+    Observer(layout, cfg.observation)  # a layout the 2019 features cannot handle fails here
+    for model in cfg.which:
+        target = export_path(cfg, model)
+        if target is not None and target.exists() and not cfg.overwrite:
+            raise ValueError(f"{target} exists; pass overwrite=true to replace it, or another export_dir")
+        trials = load_trials(cfg.data_dir, cfg.layout, MODEL_SPLITS[model])
+        validation_mask(trials.game, trials.step, cfg.val_fraction, cfg.seed,
+                        f"the {MODEL_SPLITS[model]} split of layout {layout.name!r}")
+
+
+def prepare(cfg: BCTrainConfig, model: str, log: Callable[[str], Any]) -> ValidationSplit:
+    """The model's rows, encoded, split into training and held-out games."""
+    layout, split = load_layout(cfg.layout), MODEL_SPLITS[model]
+    trials = load_trials(cfg.data_dir, cfg.layout, split)
+    data = human_dataset(trials, cfg.horizon_steps, cfg.observation, cfg.history)
+    parts = split_validation(data, cfg.val_fraction, cfg.seed, where=f"the {split} split of layout {layout.name!r}")
+    held = f" (games {list(parts.val_games)})" if parts.val_games else ""
+    log(f"[{model}] {layout.name} {split}: {trials.num_games} games, {len(data)} rows (both seats), {cfg.observation}"
+        f" observations, history {cfg.history}; validation {len(parts.val)} rows by {parts.by}{held}")
+    return parts
+
+
+def mlflow_callback(run_id: str) -> Callable[[EpochResult], None]:
+    return lambda r: tracking.log_metrics(run_id, r.metrics, step=r.epoch)
+
+
+def progress_callback(model: str, max_epochs: int) -> Callable[[EpochResult], None]:
+    bar = tqdm(total=max_epochs, desc=f"[{model}] epochs", unit="epoch", leave=False)
+
+    def update(r: EpochResult) -> None:
+        m = r.metrics
+        bar.set_postfix(val_loss=f"{m['bc/val_loss']:.4f}", acc=f"{m['bc/val_accuracy']:.3f}",
+                        non_stay=f"{m['bc/val_accuracy_non_stay']:.3f}", best=r.best_epoch)
+        bar.update(1)
+
+    return update
+
+
+def train_human_model(cfg: BCTrainConfig, model: str, log: Callable[[str], Any] = print) -> dict[str, Any]:
+    """Clone one human model (``"bc"``: train split; ``"h_proxy"``: test split, evaluation only).
+
+    Logs one MLflow run named ``model``; writes the policy, curves, confusion matrix and history
+    under ``<run_dir>/<model>/`` and exports the policy to ``export_dir``. Returns a summary dict.
+    """
+    start, layout, split = time.time(), load_layout(cfg.layout).name, MODEL_SPLITS[model]
+    parts = prepare(cfg, model, log)
+    out_dir = Path(cfg.run_dir) / model
+    out_dir.mkdir(parents=True, exist_ok=True)
+    params = {"config": asdict(cfg), "git_commit": tracking.git_commit(), "model": model, "split": split}
+    tags = {"kind": model, "layout": layout, "seed": str(cfg.seed), "split": split}
+    with tracking.run(cfg.tracking.experiment, model, params=params, tags=tags, root=cfg.tracking.root) as run_id:
+        tracking.log_metrics(run_id, report.balance_metrics(parts), step=0)
+        fit = fit_bc(parts.train, parts.val, observation=cfg.observation, hidden=cfg.hidden, lr=cfg.lr,
+                     batch_size=cfg.batch_size, max_epochs=cfg.max_epochs, patience=cfg.patience, seed=cfg.seed,
+                     callbacks=[mlflow_callback(run_id), progress_callback(model, cfg.max_epochs)])
+        final = score(fit.net, parts.val)
+        tracking.log_metrics(run_id, report.final_metrics(fit, final), step=fit.epochs)
+        metadata = report.policy_metadata(cfg, model, split, layout, fit, final, parts)
+        encoding = EncodingSpec(cfg.observation, layout, cfg.horizon_steps, history=cfg.history)
+        policy = save_policy(out_dir / "policy.pt", fit.net, encoding, name=model, kind=model, metadata=metadata)
+        val_stay = report.balance_metrics(parts)["bc/val_stay_share"]
+        files = report.write_report(out_dir, fit, final, val_stay, f"{model} on {layout} ({split} split, seed {cfg.seed})")
+        for path, folder in [*files, (policy, "policy")]:
+            tracking.log_artifact(run_id, path, folder)
+        exported = export_path(cfg, model)
+        if exported is not None:
+            exported.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(policy, exported)
+        log(f"[{model}] best epoch {fit.best_epoch}/{fit.epochs}: val accuracy {final.accuracy:.3f} (non-STAY"
+            f" {final.accuracy_non_stay:.3f}; always-STAY would score {val_stay:.3f}) | {time.time() - start:.0f}s"
+            + (f" | exported {exported}" if exported else ""))
+        return {"model": model, "run_id": run_id, "policy_path": str(exported or policy), "split": split,
+                "validation_by": parts.by, "val_games": list(parts.val_games), "epochs": fit.epochs,
+                "best_epoch": fit.best_epoch, "val_accuracy": final.accuracy, "val_accuracy_non_stay": final.accuracy_non_stay,
+                "val_loss": final.loss, "val_stay_share": val_stay, "wall_clock_s": time.time() - start}
+
+
+def train_human_models(cfg: BCTrainConfig, log: Callable[[str], Any] = print) -> list[dict[str, Any]]:
+    """``bnash train bc``: clone every model in ``cfg.which`` (BC on train, H_proxy on test).
+
+    H_proxy is for evaluation only: never train a partner, a type or an equilibrium against it.
+    """
+    check_config(cfg)
+    torch.set_num_threads(cfg.torch_threads)
+    os.environ.setdefault("OMP_NUM_THREADS", str(cfg.torch_threads))
+    np.random.seed(cfg.seed)
+    return [train_human_model(cfg, model, log) for model in cfg.which]
