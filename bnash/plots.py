@@ -146,3 +146,21 @@ def ppo_learning_curve_png(history: Sequence[Mapping[str, float]], path: str | P
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def belief_accuracy_png(curves: Mapping[str, np.ndarray], path: str | Path) -> Path:
+    """Per partner, the share of episodes whose belief has the true type on top after each step."""
+    path = Path(path)
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for label, curve in curves.items():
+        ax.plot(np.arange(1, len(curve) + 1), curve, label=label)
+    ax.set_xlabel("timestep")
+    ax.set_ylabel("share of episodes, true type on top")
+    ax.set_ylim(0, 1.02)
+    ax.set_title("How soon and how often the HMM identifies a partner that is one of its types")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

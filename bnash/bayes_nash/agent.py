@@ -4,9 +4,21 @@ Each step, for each game of the batch:
 
 - ``observe`` updates the belief over types with the human's last action: the emission of type θ
   is its human policy's probability of that action, floored (:mod:`bnash.bayes_nash.hmm`);
-- ``act`` takes the most likely type θ* and plans with :func:`bnash.bayes_nash.planner.decide`:
-  k x k game of sampled action sequences, a Pareto-optimal pure equilibrium, the robot's first
-  action. It replans every ``replan_every`` steps and plays its plan open-loop in between.
+- ``act`` takes the most likely type θ* (or the whole belief, ``type_selection="expected"``) and
+  plans with :func:`bnash.bayes_nash.planner.decide`: a k x k game of sampled action sequences,
+  bootstrapped at the horizon by the type's critic (``leaf_value="critic"``) and clipped at the
+  episode's end, a Pareto-optimal pure equilibrium, the robot's first action. It replans every
+  ``replan_every`` steps and plays its plan open-loop in between.
+
+**Ablations** (``ablation``), each removing one part of the agent:
+
+- ``k1``: one sequence per player, so no game: the agent plays the likely type's robot policy
+  (type switching only);
+- ``best_response``: the robot row with the best mean payoff, ignoring equilibria;
+- ``oracle``: the belief is pinned to ``true_type``, the partner's real type (for partners that
+  are one of the types' human policies).
+
+A single fixed type is the type set of one type; ``leaf_value="none"`` is the paper's game.
 
 The agent can sit in either seat and play with any partner. Per-episode diagnostics (belief trace,
 chosen types, equilibrium counts, fallback rate, decision time) come from :meth:`diagnostics`;
@@ -23,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from bnash.bayes_nash.hmm import BeliefTracker, TypeHMM
-from bnash.bayes_nash.planner import EQUILIBRIUM_MODES, decide
+from bnash.bayes_nash.planner import EQUILIBRIUM_MODES, LEAF_VALUES, TYPE_SELECTIONS, Decision, PlanSettings, decide
 from bnash.bayes_nash.types import PartnerType
 from bnash.env.state import BatchState
 from bnash.policies.base import Policy
@@ -39,10 +51,27 @@ class BayesNashSettings:
     floor: float = 0.1  # ε, emission floor: e = (1 - ε) π(a) + ε / 6
     prior: list[float] | None = None  # prior over the types; None: uniform
     replan_every: int = 1  # replan after this many steps (1: every step)
-    equilibrium: str = "pure"  # "pure" (the paper's) or "mixed" (support enumeration)
+    equilibrium: str = "pure"  # "pure" (the paper's) or "mixed" (pygambit's vertex enumeration)
+    leaf_value: str = "critic"  # "critic": add the type's critic at the horizon; "none": the paper's H-step sums
+    leaf_discount: float = 0.99  # γ on the leaf value, γ^H V(s_H): the critics' training γ
+    leaf_scale: float = 1.0  # weight of the leaf value (1: the critic's own units, the team's sparse return)
+    type_selection: str = "argmax"  # "argmax": plan with the most likely type (the paper); "expected": the belief
+    ablation: str = "none"  # none, k1 (no game), best_response (no equilibria), oracle (belief = true_type)
+    true_type: str | None = None  # the partner's real type, if it is one: for oracle and the belief's accuracy
 
     def check(self) -> None:
         """Raise ValueError naming any value outside its range."""
+        for name, value, allowed in (("leaf_value", self.leaf_value, LEAF_VALUES),
+                                     ("type_selection", self.type_selection, TYPE_SELECTIONS),
+                                     ("ablation", self.ablation, ABLATIONS)):
+            if value not in allowed:
+                raise ValueError(f"{name} must be one of {list(allowed)}, got {value!r}")
+        if not 0.0 <= self.leaf_discount <= 1.0:
+            raise ValueError(f"leaf_discount (γ) must be in [0, 1], got {self.leaf_discount}")
+        if self.leaf_scale < 0:
+            raise ValueError(f"leaf_scale must be >= 0, got {self.leaf_scale}")
+        if self.ablation == "oracle" and not self.true_type:
+            raise ValueError("ablation=oracle needs true_type: the name of the partner's real type")
         if self.k < 1:
             raise ValueError(f"k must be >= 1, got {self.k}")
         if self.horizon < 1:
@@ -57,6 +86,9 @@ class BayesNashSettings:
                 raise ValueError(f"{name} must be in [0, 1], got {value}")
 
 
+ABLATIONS = ("none", "k1", "best_response", "oracle")
+
+
 @dataclass
 class _GameRecord:
     """What the agent remembers of one game in the batch during an episode."""
@@ -66,6 +98,10 @@ class _GameRecord:
     chosen_types: list[int] = field(default_factory=list)
     num_equilibria: list[int] = field(default_factory=list)
     num_pareto: list[int] = field(default_factory=list)
+    constant_games: int = 0
+    identical_rows: int = 0
+    spreads: list[float] = field(default_factory=list)
+    distinct_sequences: list[int] = field(default_factory=list)
     fallbacks: int = 0
     decisions: int = 0
     decision_s: list[float] = field(default_factory=list)
@@ -81,7 +117,7 @@ class BayesNashAgent(Policy):
     """
 
     def __init__(self, types: Sequence[PartnerType], settings: BayesNashSettings, layout_name: str,
-                 name: str = "bayes_nash") -> None:
+                 name: str = "bayes_nash", horizon_steps: int = 400) -> None:
         settings.check()
         if not types:
             raise ValueError("the type set is empty: give at least one type")
@@ -94,8 +130,27 @@ class BayesNashAgent(Policy):
                     policy.check_layout(layout_name)
                 except ValueError as err:
                     raise ValueError(f"type {t.name!r}, {role} policy: {err}") from err
+        names = [t.name for t in types]
+        if settings.ablation == "oracle" and settings.true_type not in names:
+            raise ValueError(f"true_type {settings.true_type!r} is not in the type set {names}")
+        if settings.leaf_value == "critic":
+            for t in types:
+                if not getattr(t.robot, "has_critic", False):
+                    raise ValueError(
+                        f"leaf_value=critic: type {t.name!r} has a robot policy without a trained value head"
+                        f" ({t.robot.name}); use leaf_value=none or a PPO policy as its robot"
+                    )
         self.types = list(types)
         self.settings = settings
+        self.horizon_steps = int(horizon_steps)
+        k = 1 if settings.ablation == "k1" else settings.k
+        self.plan_settings = PlanSettings(
+            k=k, horizon=settings.horizon, equilibrium=settings.equilibrium, leaf_value=settings.leaf_value,
+            leaf_discount=settings.leaf_discount, leaf_scale=settings.leaf_scale,
+            solver="best_response" if settings.ablation == "best_response" else "nash",
+        )
+        self._pairs = [(t.robot, t.human) for t in self.types]
+        self._true = names.index(settings.true_type) if settings.true_type in names else None
         self.hmm = TypeHMM(prior=tuple(prior), stay_prob=settings.stay_prob, floor=settings.floor)
         self.layout_name = layout_name
         self.name = name
@@ -131,26 +186,41 @@ class BayesNashAgent(Policy):
             out[b] = self.types[rec.tracker.most_likely()].robot.action_probs(state.select(b), seat)[0]
         return out
 
+    def planning_belief(self, rec: _GameRecord) -> np.ndarray:
+        """The belief the planner uses: the filter's, or one-hot on ``true_type`` (oracle)."""
+        if self.settings.ablation == "oracle":
+            assert self._true is not None
+            return np.eye(len(self.types))[self._true]
+        return rec.tracker.belief
+
     def act(self, state: BatchState, seat: int, rng: np.random.Generator) -> np.ndarray:
         records = self._records(state.num_games)
         actions = np.empty(state.num_games, dtype=np.int64)
         s = self.settings
         for b, rec in enumerate(records):
+            belief = self.planning_belief(rec)
             if rec.plan.size == 0:
                 start = time.perf_counter()
-                theta = rec.tracker.most_likely()
                 game = state.select(b)
-                chosen = self.types[theta]
-                decision = decide(game, seat, chosen.robot, chosen.human, s.k, s.horizon, rng, s.equilibrium)
+                steps_left = self.horizon_steps - int(game.timestep[0])
+                decision = decide(game, seat, self._pairs, belief, self.plan_settings, rng, steps_left, s.type_selection)
                 rec.decision_s.append(time.perf_counter() - start)
-                rec.decisions += 1
-                rec.fallbacks += int(decision.fallback)
-                rec.num_equilibria.append(decision.num_equilibria)
-                rec.num_pareto.append(decision.num_pareto)
+                self._record_decision(rec, decision)
                 rec.plan = decision.robot_sequence[: s.replan_every]
-            rec.chosen_types.append(rec.tracker.most_likely())
+            rec.chosen_types.append(int(np.argmax(belief)))
             actions[b], rec.plan = rec.plan[0], rec.plan[1:]
         return actions
+
+    @staticmethod
+    def _record_decision(rec: _GameRecord, decision: Decision) -> None:
+        rec.decisions += 1
+        rec.fallbacks += int(decision.fallback)
+        rec.num_equilibria.append(decision.num_equilibria)
+        rec.num_pareto.append(decision.num_pareto)
+        rec.constant_games += int(decision.stats.constant)
+        rec.identical_rows += int(decision.stats.identical_rows)
+        rec.spreads.append(decision.stats.spread)
+        rec.distinct_sequences.append(decision.stats.distinct_robot_sequences)
 
     def observe(self, state: BatchState, joint_actions: np.ndarray, seat: int) -> None:
         """Update each game's belief with the human's action (seat ``1 - seat``) taken from ``state``."""
@@ -166,7 +236,17 @@ class BayesNashAgent(Policy):
         chosen = np.bincount(np.asarray(rec.chosen_types, dtype=np.int64), minlength=len(self.types))
         steps = max(1, len(rec.chosen_types))
         decision_ms = np.asarray(rec.decision_s) * 1e3
-        return {
+        decisions = max(1, rec.decisions)
+        accuracy: dict[str, Any] = {}
+        if self._true is not None:
+            top = rec.tracker.trace[1:].argmax(axis=1) == self._true  # after each observed step
+            accuracy = {"true_type_top_share": float(top.mean()) if top.size else 0.0,
+                        "true_type_first_top_step": int(np.argmax(top)) if top.any() else -1}
+        return accuracy | {
+            "constant_game_share": rec.constant_games / decisions,
+            "identical_rows_share": rec.identical_rows / decisions,
+            "mean_payoff_spread": float(np.mean(rec.spreads)) if rec.spreads else 0.0,
+            "mean_distinct_robot_sequences": float(np.mean(rec.distinct_sequences)) if rec.distinct_sequences else 0.0,
             "type_names": self.type_names,
             "belief_trace": rec.tracker.trace,
             "chosen_type_share": {n: float(c) / steps for n, c in zip(self.type_names, chosen, strict=True)},

@@ -7,13 +7,12 @@ pure Nash equilibrium, chosen uniformly at random among them; with no pure equil
 0.1% of steps in the paper) the caller falls back to a random trajectory.
 
 Everything here is a pure function on arrays, as in Nashpy; ``select_equilibrium`` is the one
-entry point the agent needs. ``mixed_nash_equilibria`` is an optional support-enumeration solver
-for small games (see its docstring for what it misses in degenerate games).
+entry point the agent needs. ``mixed_nash_equilibria`` is the optional mixed mode, by pygambit's
+vertex enumeration, complete on the degenerate games that tied reward values make.
 """
 
 from __future__ import annotations
 
-from itertools import combinations
 from typing import NamedTuple
 
 import numpy as np
@@ -21,11 +20,6 @@ from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
-
-# A support system whose condition number exceeds this is treated as singular: its solution, if
-# any, is not unique (a degenerate game), and numpy would return rounding noise instead.
-_MAX_CONDITION = 1e12
-
 
 class EquilibriumChoice(NamedTuple):
     """The equilibrium the agent plays at one step.
@@ -142,70 +136,29 @@ def select_equilibrium(A: ArrayLike, B: ArrayLike, rng: np.random.Generator) -> 
     return EquilibriumChoice(int(i), int(j), len(equilibria), len(pareto), False)
 
 
-def _indifferent_mix(matrix: FloatArray) -> FloatArray | None:
-    """The distribution z over the columns of a square matrix M that makes every row of M equal.
+def mixed_nash_equilibria(A: ArrayLike, B: ArrayLike) -> list[MixedEquilibrium]:
+    """The extreme Nash equilibria in mixed strategies of the bimatrix game (A, B).
 
-    Solves ``M z = v 1, sum z = 1`` for (z, v) as one ``(s + 1)``-square system. Returns None when
-    the system is (numerically) singular, i.e. the indifference point is not unique.
-    """
-    s = matrix.shape[0]
-    system = np.zeros((s + 1, s + 1))
-    system[:s, :s] = matrix
-    system[:s, s] = -1.0
-    system[s, :s] = 1.0
-    if np.linalg.cond(system) > _MAX_CONDITION:
-        return None
-    rhs = np.zeros(s + 1)
-    rhs[s] = 1.0
-    return np.linalg.solve(system, rhs)[:s]
-
-
-def mixed_nash_equilibria(A: ArrayLike, B: ArrayLike, tol: float = 1e-9) -> list[MixedEquilibrium]:
-    """Nash equilibria in mixed strategies by support enumeration (Nisan et al. 2007,
-    "Algorithmic Game Theory", §3.3; the algorithm of Nashpy's ``support_enumeration``).
-
-    For every pair of supports I (rows) and J (columns) of equal size s, solve the indifference
-    equations: the human's mix y on J makes every robot row in I earn the same, and the robot's
-    mix x on I makes every human column in J earn the same. Keep (x, y) when both are strictly
-    positive exactly on their supports and no action outside them does better (each is a best
-    response to the other, checked with tolerance ``tol`` times the payoff scale).
-
-    Every returned profile is verified to be an equilibrium, and every pure equilibrium is found
-    (its 1 x 1 system is never singular). In a non-degenerate game this finds all equilibria.
-
-    Limitation: in a *degenerate* game (common when payoffs are a few tied reward values) an
-    equilibrium may have supports of unequal sizes, or lie in a continuum of equilibria whose
-    support systems are singular; those are skipped, so the list can be incomplete. The search is
-    exponential, ``sum_s C(k_r, s) C(k_h, s)`` linear solves (923 for 6 x 6): for small games only.
+    pygambit's ``enummixed_solve`` (Gambit, McKelvey, McLennan & Turocy; the vertex enumeration of
+    Avis & Fukuda's lrs on the two best-response polytopes, von Stengel 2007, "Equilibrium
+    computation for two-player games in strategic and extensive form", §3.5), in floating point.
+    Unlike support enumeration it is complete on degenerate games: when equilibria form a
+    continuum (as in a game of tied payoffs), it returns the vertices of every component, so every
+    equilibrium is a convex combination within a component of the ones returned.
 
     Args:
         A, B: ``(k_r, k_h)`` payoffs of the robot and the human.
-        tol: tolerance on probabilities and (relative) on best-response gaps.
 
     Returns:
-        The equilibria found, ordered by support size then lexicographically by support; robot
-        ``(k_r,)`` and human ``(k_h,)`` probability vectors.
+        The extreme equilibria: robot ``(k_r,)`` and human ``(k_h,)`` probability vectors.
     """
+    import pygambit
+
     a, b = _as_payoffs(A, B)
-    k_r, k_h = a.shape
-    slack = tol * max(1.0, float(np.abs(a).max()), float(np.abs(b).max()))
-    found: list[MixedEquilibrium] = []
-    for size in range(1, min(k_r, k_h) + 1):
-        for rows in combinations(range(k_r), size):
-            for cols in combinations(range(k_h), size):
-                idx = np.ix_(rows, cols)
-                y_s = _indifferent_mix(a[idx])  # human mix that leaves the robot indifferent on I
-                x_s = _indifferent_mix(b[idx].T)  # robot mix that leaves the human indifferent on J
-                if x_s is None or y_s is None or x_s.min() <= tol or y_s.min() <= tol:
-                    continue
-                x = np.zeros(k_r)
-                y = np.zeros(k_h)
-                x[list(rows)] = x_s / x_s.sum()
-                y[list(cols)] = y_s / y_s.sum()
-                robot_payoffs = a @ y  # (k_r,) each robot row against the human's mix
-                human_payoffs = x @ b  # (k_h,) each human column against the robot's mix
-                robot_ok = robot_payoffs.max() <= x @ robot_payoffs + slack
-                human_ok = human_payoffs.max() <= human_payoffs @ y + slack
-                if robot_ok and human_ok:
-                    found.append(MixedEquilibrium(x, y))
-    return found
+    game = pygambit.StrategicGame.from_arrays(a, b)
+    result = pygambit.nash.enummixed_solve(game, rational=False)
+    players = list(game.players)
+    return [
+        MixedEquilibrium(*(np.array([float(p) for _, p in eq[player]], dtype=np.float64) for player in players))
+        for eq in result.equilibria
+    ]

@@ -22,10 +22,10 @@ from bnash import sweeps, tracking
 from bnash.bayes_nash.agent import BayesNashSettings
 from bnash.config import EvaluateConfig, ExperimentConfig, PlayerConfig
 from bnash.env.layouts import load_layout
-from bnash.plots import results_bar_chart
 from bnash.evaluate.harness import AgentSpec, PairingResult, evaluate_pairing, model_seed_for
 from bnash.evaluate.parallel import ray_unit_runner
 from bnash.evaluate.report import format_table, log_pairing, pairing_metrics, write_pairing_artifacts
+from bnash.plots import results_bar_chart
 from bnash.policies.base import Policy
 
 #: The paper's claims and Carroll et al.'s numbers (REFERENCE §3), printed beside the results.
@@ -40,6 +40,11 @@ CARROLL = {
     ("exp2_h_proxy", "PPO_SP"): "96.8 ± 5.3 / 111.2 ± 3.0",
     ("exp2_h_proxy", "PPO_BC"): "156.4 ± 1.5 / 163.9 ± 1.6",
 }
+
+
+#: The Bayes-Nash diagnostics each result entry carries: the fallback rate and the game's degeneracy.
+DIAGNOSTIC_COLUMNS = ("fallback_rate", "constant_game_share", "identical_rows_share", "mean_payoff_spread",
+                      "mean_distinct_robot_sequences")
 
 
 class EvaluationConfigError(ValueError):
@@ -190,13 +195,15 @@ def experiment_command(cfg: ExperimentConfig, log: Any = print, specs: Specs | N
                     mean, stderr = result.summary()
                     chart.setdefault(condition, {})[agent.name] = (mean, stderr)
                     diag = result.diagnostics_summary()
-                    entry = {"mean": mean, "stderr": stderr, **({"fallback_rate": diag["fallback_rate"]} if diag else {})}
+                    entry = {"mean": mean, "stderr": stderr, **({k: diag[k] for k in DIAGNOSTIC_COLUMNS} if diag else {})}
                     results.setdefault(exp_name, {}).setdefault(condition, {})[agent.name] = entry
                     rows.append({
                         "experiment": exp_name, "condition": condition, "agent": agent.name,
                         "sparse return": f"{mean:.1f} ± {stderr:.1f}",
                         "vs. best baseline": "",
                         "fallback rate": f"{diag['fallback_rate']:.2%}" if diag else "",
+                        "constant games": f"{diag['constant_game_share']:.1%}" if diag else "",
+                        "distinct robot sequences": f"{diag['mean_distinct_robot_sequences']:.2f}" if diag else "",
                         "Carroll et al.": CARROLL.get((exp_name, agent.name), ""),
                     })
                     log(f"{exp_name:>13} | {condition:>18} | {agent.name:>14} | {mean:6.1f} ± {stderr:4.1f}"
@@ -206,7 +213,7 @@ def experiment_command(cfg: ExperimentConfig, log: Any = print, specs: Specs | N
             tracking.log_artifact(parent_id, figure)
     _fill_relative_gains(rows, results)
     table = format_table(rows, ["experiment", "condition", "agent", "sparse return", "vs. best baseline",
-                                "fallback rate", "Carroll et al."])
+                                "fallback rate", "constant games", "distinct robot sequences", "Carroll et al."])
     claims = "\n".join(f"- {k}: {v}" for k, v in PAPER_CLAIMS.items() if v)
     (out_dir / "results_table.md").write_text(f"{table}\n\nPaper's claims:\n{claims}\n")
     (out_dir / "results.json").write_text(json.dumps(results, indent=2))

@@ -47,14 +47,14 @@ class AgentSpec:
     factory: Callable[[str], Policy] | None = None
     models_dir: str | None = None  # where shipped names resolve; None: bnash/models
 
-    def build(self, layout: str, model_seed: int) -> Policy:
+    def build(self, layout: str, model_seed: int, horizon_steps: int = 400) -> Policy:
         if self.factory is not None:
             policy = self.factory(layout)
         elif self.bayes_nash is not None:
             self.bayes_nash.check()  # bad numbers are named before any model is loaded
             specs = [t if isinstance(t, str | TypeSpec) else TypeSpec(**t) for t in self.types]
             types = load_types(specs, layout, model_seed, self.models_dir)
-            policy = BayesNashAgent(types, self.bayes_nash, layout, name=self.name)
+            policy = BayesNashAgent(types, self.bayes_nash, layout, name=self.name, horizon_steps=horizon_steps)
         else:
             policy = resolve_policy(self.policy, layout, model_seed, self.models_dir)
         policy.check_layout(layout)
@@ -93,8 +93,8 @@ def run_unit(
 ) -> UnitResult:
     """Play ``num_episodes`` episodes of ``agent`` with ``partner`` in ``position``."""
     layout = load_layout(layout_name)
-    robot = agent.build(layout.name, model_seed_for(agent, layout.name, seed))
-    other = partner.build(layout.name, model_seed_for(partner, layout.name, seed))
+    robot = agent.build(layout.name, model_seed_for(agent, layout.name, seed), horizon_steps)
+    other = partner.build(layout.name, model_seed_for(partner, layout.name, seed), horizon_steps)
     rng = np.random.default_rng([seed, POSITIONS.index(position)])
     seat0, seat1 = (robot, other) if position == "agent_first" else (other, robot)
     batch = play_episodes(layout, seat0, seat1, num_episodes, rng, horizon_steps, keep_states=keep_states)
@@ -133,12 +133,10 @@ class PairingResult:
         diags = [d for u in self.units for d in u.diagnostics]
         if not diags:
             return {}
-        out = {
-            "fallback_rate": float(np.mean([d["fallback_rate"] for d in diags])),
-            "mean_num_equilibria": float(np.mean([d["mean_num_equilibria"] for d in diags])),
-            "mean_num_pareto": float(np.mean([d["mean_num_pareto"] for d in diags])),
-            "decision_ms_median": float(np.median([d["decision_ms_median"] for d in diags])),
-        }
+        keys = ["fallback_rate", "mean_num_equilibria", "mean_num_pareto", "constant_game_share", "identical_rows_share",
+                "mean_payoff_spread", "mean_distinct_robot_sequences", "true_type_top_share"]
+        out = {key: float(np.mean([d[key] for d in diags])) for key in keys if key in diags[0]}
+        out["decision_ms_median"] = float(np.median([d["decision_ms_median"] for d in diags]))
         for name in diags[0]["chosen_type_share"]:
             out[f"chosen_type_share/{name}"] = float(np.mean([d["chosen_type_share"][name] for d in diags]))
         return out

@@ -3,7 +3,10 @@
 Metric names: ``eval/sparse_return`` (mean across seeds), ``eval/sparse_return_stderr``,
 ``eval/sparse_return/<position>``, ``eval/seed<k>/sparse_return``, and for the Bayes-Nash agent
 ``bnash/fallback_rate``, ``bnash/mean_num_equilibria``, ``bnash/mean_num_pareto``,
-``bnash/decision_ms_median``, ``bnash/chosen_type_share/<type>``, ``bnash/final_belief/<type>``.
+``bnash/decision_ms_median``, ``bnash/chosen_type_share/<type>``, ``bnash/final_belief/<type>``, and the
+game's degeneracy: ``bnash/constant_game_share``, ``bnash/identical_rows_share``,
+``bnash/mean_payoff_spread``, ``bnash/mean_distinct_robot_sequences`` (and
+``bnash/true_type_top_share`` when the partner's true type is given).
 """
 
 from __future__ import annotations
@@ -17,8 +20,8 @@ import numpy as np
 from bnash import tracking
 from bnash.env.layouts import load_layout
 from bnash.env.render import episode_gif
-from bnash.plots import belief_trace_png
 from bnash.evaluate.harness import PairingResult
+from bnash.plots import belief_trace_png
 
 
 def pairing_metrics(result: PairingResult) -> dict[str, float]:

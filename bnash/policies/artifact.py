@@ -97,6 +97,20 @@ class TorchPolicy(Policy):
             previous = np.full(state.num_games, C.STAY, dtype=np.int64)  # an episode starts after a STAY
         return np.concatenate([obs, np.eye(C.NUM_ACTIONS, dtype=np.float32)[previous]], axis=1)
 
+    @property
+    def has_critic(self) -> bool:
+        """Whether the value head was trained: PPO exports yes, cloned human models never."""
+        return self.kind not in ("bc", "h_proxy")
+
+    def value(self, state: BatchState, seat: int) -> np.ndarray:
+        """``(B,)`` the critic's value of each game for the player in ``seat`` (PPO: the team's
+        discounted return-to-go, see ``bnash.bayes_nash.planner``)."""
+        if not self.has_critic:
+            raise ValueError(f"policy {self.name!r} ({self.kind}) has no trained value head")
+        obs = np.ascontiguousarray(self.observations(state, seat))
+        with torch.no_grad():
+            return self.net.value(torch.from_numpy(obs)).double().numpy().reshape(-1)
+
     def logits(self, obs: np.ndarray) -> np.ndarray:
         with torch.no_grad():
             return self.net.logits(torch.from_numpy(np.ascontiguousarray(obs))).double().numpy()

@@ -1,8 +1,17 @@
 """The Overcooked simulator as an RLlib ``MultiAgentEnv`` (new API stack, ray 2.61).
 
 One env holds one game: a one-game :class:`~bnash.env.state.BatchState` stepped in place by the
-numba kernel :func:`~bnash.env.dynamics.step_inplace` and encoded by
-:class:`~bnash.env.encoding.Encoder`. Two agents, ``agent_0`` and ``agent_1``, act every step.
+numba kernel :func:`~bnash.env.dynamics.step_inplace` and encoded as one of the observation kinds of
+:mod:`bnash.env.observations`. Two agents, ``agent_0`` and ``agent_1``, act every step.
+
+A partner with its own encoding. ``partner_observation`` gives ``agent_1`` (the frozen partner's
+seat) observations of another kind than ``observation``, e.g. a BC partner cloned on the 2019
+features beside a learner on compact features.
+
+Mixed partners (PPO_BC's schedule, Carroll et al.). With ``partner_share`` set, each reset draws
+who plays beside ``agent_0``: ``agent_1`` (the partner) with probability ``partner_share``, else
+``agent_2``, which a trainer maps to the learner itself (self-play); ``env.agents`` names the two
+of the episode.
 
 Seats. The layout's players 0 and 1 are *seats*. With ``shuffle_positions`` each reset puts
 ``agent_0`` in seat 1 and ``agent_1`` in seat 0 with probability 0.5, so a policy learns both
@@ -49,17 +58,15 @@ from ray.rllib.utils.typing import MultiAgentDict
 
 from bnash.env import constants as C
 from bnash.env.dynamics import InvalidActionError, kernel_args, step_inplace
-from bnash.env.encoding import Encoder
 from bnash.env.layouts import Layout, LayoutError, load_layout
+from bnash.env.observations import OBSERVATION_KINDS, Observer
 from bnash.env.state import TIMESTEP, BatchState, start_state
 
 AGENT_IDS: tuple[str, str] = ("agent_0", "agent_1")
-OBSERVATION_KINDS: tuple[str, ...] = ("features", "grid")  # Encoder.features / Encoder.grid
+SELF_PLAY_TWIN = "agent_2"  # plays the second seat in the self-play episodes of a mixed-partner env
 ENV_NAME = "bnash_overcooked"  # the name register_env() registers with Ray Tune
 _IDENTITY_SEATS = (0, 1)  # agent_0 in seat 0, agent_1 in seat 1
 _SWAPPED_SEATS = (1, 0)
-# The largest value of any grid channel: cook ticks remaining (onion counts stop at 3).
-_GRID_MAX = max(C.COOK_TIME_TICKS, C.ONIONS_PER_SOUP)
 
 
 # --- Settings ---------------------------------------------------------------------------------
@@ -72,8 +79,11 @@ class EnvSettings:
     Attributes:
         layout: a layout name (2019 aliases accepted) or the path of a ``.layout`` file.
         horizon_steps: steps per episode; the episode truncates after this many.
-        observation: ``"features"`` (float32 vector, for MLPs) or ``"grid"`` (uint8
-            ``(22, height, width)`` planes, channels first, for CNNs).
+        observation: an observation kind of :mod:`bnash.env.observations` (``"features"``,
+            ``"grid"``, ``"featurize_2019"``, ...).
+        partner_observation: the kind ``agent_1`` gets; None for ``observation``.
+        partner_share: None for two fixed agents; else the probability, per episode, that
+            ``agent_1`` rather than ``agent_2`` plays beside ``agent_0``.
         shaping_factor: weight of the agent's own shaped reward; >= 0.
         shuffle_positions: swap the agents' seats with probability 0.5 on each reset.
         seed: seeds the seat shuffle when no reset seed is given; None for OS entropy.
@@ -82,6 +92,8 @@ class EnvSettings:
     layout: str
     horizon_steps: int = C.DEFAULT_HORIZON_STEPS
     observation: str = "features"
+    partner_observation: str | None = None
+    partner_share: float | None = None
     shaping_factor: float = 1.0
     shuffle_positions: bool = True
     seed: int | None = None
@@ -112,6 +124,13 @@ def parse_env_config(config: Mapping[str, Any]) -> EnvSettings:
     observation = config.get("observation", "features")
     if observation not in OBSERVATION_KINDS:
         raise ValueError(f"env config 'observation' must be one of {list(OBSERVATION_KINDS)}, got {observation!r}")
+    partner_observation = config.get("partner_observation")
+    if partner_observation is not None and partner_observation not in OBSERVATION_KINDS:
+        raise ValueError(f"env config 'partner_observation' must be None or one of {list(OBSERVATION_KINDS)},"
+                         f" got {partner_observation!r}")
+    partner_share = config.get("partner_share")
+    if partner_share is not None:
+        partner_share = _check_share(partner_share, "env config 'partner_share'")
     shuffle = config.get("shuffle_positions", True)
     if not isinstance(shuffle, bool | np.bool_):
         raise ValueError(f"env config 'shuffle_positions' must be True or False, got {shuffle!r}")
@@ -122,6 +141,8 @@ def parse_env_config(config: Mapping[str, Any]) -> EnvSettings:
         layout=os.fspath(layout),
         horizon_steps=int(horizon),
         observation=str(observation),
+        partner_observation=None if partner_observation is None else str(partner_observation),
+        partner_share=partner_share,
         shaping_factor=_check_shaping_factor(config.get("shaping_factor", 1.0), "env config 'shaping_factor'"),
         shuffle_positions=bool(shuffle),
         seed=None if seed is None else int(seed),
@@ -130,6 +151,13 @@ def parse_env_config(config: Mapping[str, Any]) -> EnvSettings:
 
 def _is_int(value: Any) -> bool:
     return isinstance(value, numbers.Integral) and not isinstance(value, bool | np.bool_)
+
+
+def _check_share(value: Any, what: str) -> float:
+    is_number = isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
+    if not is_number or not 0.0 <= value <= 1.0:
+        raise ValueError(f"{what} must be a number in [0, 1], got {value!r}")
+    return float(value)
 
 
 def _check_shaping_factor(value: Any, what: str) -> float:
@@ -171,23 +199,23 @@ class OvercookedMultiAgentEnv(MultiAgentEnv):
         self.shaping_factor = self.settings.shaping_factor
         self._seed_stream = (int(getattr(config, "worker_index", 0) or 0), int(getattr(config, "vector_index", 0) or 0))
 
-        self.possible_agents = list(AGENT_IDS)
+        self.partner_share = self.settings.partner_share
+        self.possible_agents = [*AGENT_IDS, *([SELF_PLAY_TWIN] if self.partner_share is not None else [])]
         self.agents = list(AGENT_IDS)
-        self._encoder = Encoder(self.layout, self.horizon_steps)
-        obs_space: gym.spaces.Box
-        if self.settings.observation == "features":
-            obs_space = gym.spaces.Box(-1.0, 1.0, (self._encoder.num_features,), np.float32)
-            self._encode = self._encoder.features
-        else:
-            obs_space = gym.spaces.Box(0, _GRID_MAX, self._encoder.grid_shape, np.uint8)
-            self._encode = self._encoder.grid
-        self._obs_shape = (1, C.NUM_PLAYERS, *obs_space.shape)
-        self._obs_dtype = obs_space.dtype
-        self.observation_spaces = {aid: obs_space for aid in AGENT_IDS}
-        self.action_spaces = {aid: gym.spaces.Discrete(C.NUM_ACTIONS) for aid in AGENT_IDS}
+        try:
+            self._observers = {"learner": Observer(self.layout, self.settings.observation, self.horizon_steps)}
+            partner_kind = self.settings.partner_observation or self.settings.observation
+            self._observers["partner"] = (self._observers["learner"] if partner_kind == self.settings.observation
+                                          else Observer(self.layout, partner_kind, self.horizon_steps))
+        except LayoutError as err:
+            raise ValueError(f"env config 'observation': {err}") from err
+        spaces = {role: gym.spaces.Box(*obs.bounds, obs.shape, obs.dtype) for role, obs in self._observers.items()}
+        self._role = {"agent_0": "learner", "agent_1": "partner", SELF_PLAY_TWIN: "learner"}
+        self.observation_spaces = {aid: spaces[self._role[aid]] for aid in self.possible_agents}
+        self.action_spaces = {aid: gym.spaces.Discrete(C.NUM_ACTIONS) for aid in self.possible_agents}
         # The old API stack's joint spaces; the new stack reads the per-agent dicts above.
-        self.observation_space = gym.spaces.Dict({aid: obs_space for aid in AGENT_IDS})
-        self.action_space = gym.spaces.Dict({aid: gym.spaces.Discrete(C.NUM_ACTIONS) for aid in AGENT_IDS})
+        self.observation_space = gym.spaces.Dict(dict(self.observation_spaces))
+        self.action_space = gym.spaces.Dict(dict(self.action_spaces))
 
         # The game, stepped in place: these buffers are reused on every step.
         self._state = start_state(self.layout)
@@ -217,8 +245,11 @@ class OvercookedMultiAgentEnv(MultiAgentEnv):
         self._data[0] = self._start_row
         swap = self.settings.shuffle_positions and self.np_random.random() < 0.5
         self.seat_of_agent = _SWAPPED_SEATS if swap else _IDENTITY_SEATS
+        if self.partner_share is not None:
+            with_partner = self.np_random.random() < self.partner_share
+            self.agents = ["agent_0", "agent_1" if with_partner else SELF_PLAY_TWIN]
         self._needs_reset = False
-        infos: MultiAgentDict = {aid: {"seat": seat} for aid, seat in zip(AGENT_IDS, self.seat_of_agent, strict=True)}
+        infos: MultiAgentDict = {aid: {"seat": seat} for aid, seat in zip(self.agents, self.seat_of_agent, strict=True)}
         return self.observe(), infos
 
     def step(  # type: ignore[override]
@@ -236,12 +267,12 @@ class OvercookedMultiAgentEnv(MultiAgentEnv):
         """
         if self._needs_reset:
             raise RuntimeError("step() before reset() or after the episode was truncated; call reset() first")
-        actions = self._actions
-        for agent, seat in zip(AGENT_IDS, self.seat_of_agent, strict=True):
-            actions[0, seat] = _action_index(action_dict, agent)
-        if len(action_dict) != len(AGENT_IDS):
-            unknown = sorted(str(k) for k in action_dict if k not in AGENT_IDS)
-            raise InvalidActionError(f"unknown agent(s) {unknown}; agents: {AGENT_IDS}")
+        actions, agents = self._actions, self.agents
+        for agent, seat in zip(agents, self.seat_of_agent, strict=True):
+            actions[0, seat] = _action_index(action_dict, agent, agents)
+        if len(action_dict) != len(agents):
+            unknown = sorted(str(k) for k in action_dict if k not in agents)
+            raise InvalidActionError(f"unknown agent(s) {unknown}; agents of this episode: {agents}")
         bad = step_inplace(self._data, actions, *self._kernel_args, self._sparse, self._shaped)
         if bad >= 0:  # unreachable after _action_index; the kernel's own guard, kept loud
             raise InvalidActionError(f"actions {actions[0].tolist()} (by seat) are outside 0..{C.NUM_ACTIONS - 1}")
@@ -251,14 +282,14 @@ class OvercookedMultiAgentEnv(MultiAgentEnv):
         factor = self.shaping_factor
         rewards: MultiAgentDict = {}
         infos: MultiAgentDict = {}
-        for agent, seat in zip(AGENT_IDS, self.seat_of_agent, strict=True):
+        for agent, seat in zip(agents, self.seat_of_agent, strict=True):
             own_shaped = float(shaped[seat])
             rewards[agent] = team_sparse + factor * own_shaped
             infos[agent] = {"seat": seat, "sparse_reward": team_sparse, "shaped_reward": own_shaped}
         truncated = bool(self._data[0, TIMESTEP] >= self.horizon_steps)
         self._needs_reset = truncated
-        terminateds: MultiAgentDict = {"agent_0": False, "agent_1": False, "__all__": False}
-        truncateds: MultiAgentDict = {"agent_0": truncated, "agent_1": truncated, "__all__": truncated}
+        terminateds: MultiAgentDict = {agents[0]: False, agents[1]: False, "__all__": False}
+        truncateds: MultiAgentDict = {agents[0]: truncated, agents[1]: truncated, "__all__": truncated}
         return self.observe(), rewards, terminateds, truncateds, infos
 
     # --- bnash API ---
@@ -268,10 +299,17 @@ class OvercookedMultiAgentEnv(MultiAgentEnv):
 
         Fresh because RLlib's episodes keep references to the arrays they are handed.
         """
-        obs = np.empty(self._obs_shape, dtype=self._obs_dtype)
-        self._encode(self._state, out=obs)
+        learner = self._observers["learner"].encode(self._state)
+        second = self.agents[1]
+        other = learner if self._role[second] == "learner" else self._observers["partner"].encode(self._state)
         seat0, seat1 = self.seat_of_agent
-        return {"agent_0": obs[0, seat0], "agent_1": obs[0, seat1]}
+        return {"agent_0": learner[0, seat0], second: other[0, seat1]}
+
+    def set_partner_share(self, value: float) -> None:
+        """From the next reset on, play ``agent_1`` (not the self-play twin) with probability ``value``."""
+        if self.partner_share is None:
+            raise ValueError("this env has fixed agents; set env config 'partner_share' to mix partners")
+        self.partner_share = _check_share(value, "partner share")
 
     def set_shaping_factor(self, value: float) -> None:
         """Weight the agents' own shaped rewards by ``value`` (>= 0) from the next step on."""
@@ -308,11 +346,11 @@ class OvercookedMultiAgentEnv(MultiAgentEnv):
         return int(np.random.SeedSequence([int(seed), *self._seed_stream]).generate_state(1)[0])
 
 
-def _action_index(action_dict: MultiAgentDict, agent: str) -> int:
+def _action_index(action_dict: MultiAgentDict, agent: str, agents: list[str]) -> int:
     try:
         action = action_dict[agent]
     except KeyError:
-        raise InvalidActionError(f"no action for {agent!r}; step() needs one for each of {AGENT_IDS}") from None
+        raise InvalidActionError(f"no action for {agent!r}; step() needs one for each of {agents}") from None
     try:
         index = operator.index(action)
     except TypeError:
@@ -357,6 +395,14 @@ def set_shaping_factor_on_runner(env_runner: Any, value: float) -> list[float]:
     for env in envs:
         env.set_shaping_factor(value)
     return [env.shaping_factor for env in envs]
+
+
+def set_partner_share_on_runner(env_runner: Any, value: float) -> list[float]:
+    """Set the partner share of every Overcooked env of ``env_runner`` (see the shaping factor's)."""
+    envs = envs_of_runner(env_runner)
+    for env in envs:
+        env.set_partner_share(value)
+    return [float(env.partner_share or 0.0) for env in envs]
 
 
 # --- Registration -----------------------------------------------------------------------------

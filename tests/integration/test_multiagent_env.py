@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from bnash.env import constants as C
 from bnash.env.dynamics import InvalidActionError
 from bnash.env.encoding import Encoder
 from bnash.env.layouts import load_layout
+from bnash.env.observations import Observer
 from bnash.env.scripted import noisy_greedy_actions
 from bnash.env.state import state_from_dict
 from bnash.train.multiagent_env import (
@@ -239,7 +241,7 @@ def test_bad_config_names_the_key(config: dict, key: str) -> None:
 
 
 def test_bad_observation_lists_the_allowed_values() -> None:
-    with pytest.raises(ValueError, match=r"\['features', 'grid'\]"):
+    with pytest.raises(ValueError, match=r"\['features', 'grid', 'featurize_2019', 'featurize_2019_counters'\]"):
         make(observation="pixels")
 
 
@@ -284,3 +286,33 @@ def test_ppo_trains_one_iteration_and_anneals_shaping() -> None:
         if algo is not None:
             algo.stop()
         ray.shutdown()
+
+
+def test_a_partner_with_its_own_encoding_and_a_mixed_partner_share() -> None:
+    layout = load_layout("cramped_room")
+    env = OvercookedMultiAgentEnv({"layout": "cramped_room", "partner_observation": "featurize_2019",
+                                   "partner_share": 0.5, "seed": 3})
+    assert env.possible_agents == ["agent_0", "agent_1", "agent_2"]
+    assert env.observation_spaces["agent_1"].shape == (96,)
+    assert env.observation_spaces["agent_0"].shape == env.observation_spaces["agent_2"].shape == (Encoder(layout).num_features,)
+    seen = Counter()
+    for _ in range(200):
+        obs, infos = env.reset()
+        second = env.agents[1]
+        seen[second] += 1
+        assert set(obs) == set(infos) == {"agent_0", second}
+        assert obs[second].shape == env.observation_spaces[second].shape
+        obs, rewards, _, truncateds, _ = env.step({"agent_0": C.STAY, second: C.STAY})
+        assert set(rewards) == {"agent_0", second} and set(truncateds) == {"agent_0", second, "__all__"}
+    assert 70 < seen["agent_1"] < 130 and seen["agent_1"] + seen["agent_2"] == 200
+    seat = env.seat_of_agent[1]
+    if env.agents[1] == "agent_1":
+        np.testing.assert_array_equal(obs["agent_1"], Observer(layout, "featurize_2019").encode(env.state)[0, seat])
+    env.set_partner_share(0.0)
+    assert all(env.reset()[1] and env.agents[1] == "agent_2" for _ in range(20))
+    with pytest.raises(InvalidActionError, match=r"no action for .agent_2.; step\(\) needs one for each of"):
+        env.step({"agent_0": C.STAY, "agent_1": C.STAY})
+    with pytest.raises(ValueError, match=r"partner share must be a number in \[0, 1\]"):
+        env.set_partner_share(1.5)
+    with pytest.raises(ValueError, match="fixed agents"):
+        OvercookedMultiAgentEnv({"layout": "cramped_room"}).set_partner_share(0.5)

@@ -6,7 +6,15 @@ import numpy as np
 import pytest
 
 from bnash.bayes_nash.agent import BayesNashAgent, BayesNashSettings
-from bnash.bayes_nash.planner import decide, payoff_matrices, sample_joint_sequences
+from bnash.bayes_nash.planner import (
+    GameStats,
+    PlanSettings,
+    decide,
+    game_stats,
+    payoff_matrices,
+    sample_joint_sequences,
+    systematic_types,
+)
 from bnash.bayes_nash.types import PartnerType, TypeSpec, default_type_spec, load_types
 from bnash.env import constants as C
 from bnash.env.dynamics import step
@@ -48,8 +56,10 @@ def mid_game_state():
 def test_batched_payoffs_equal_separate_single_game_simulations(robot_seat: int) -> None:
     s = mid_game_state()
     rng = np.random.default_rng(0)
-    robot_seq, human_seq = sample_joint_sequences(s, robot_seat, GreedyCook(0.3), GreedyCook(0.3), 4, 12, rng)
-    A, B = payoff_matrices(s, robot_seat, robot_seq, human_seq)
+    pairs = [(GreedyCook(0.3), GreedyCook(0.3))]
+    robot_seq, human_seq = sample_joint_sequences(s, robot_seat, pairs, np.zeros(4, dtype=np.int64), 12, rng)
+    A, B, ends = payoff_matrices(s, robot_seat, robot_seq, human_seq)
+    assert ends.num_games == 16
     assert A.shape == B.shape == (4, 4)
     for i in range(4):
         for j in range(4):
@@ -64,11 +74,111 @@ def test_batched_payoffs_equal_separate_single_game_simulations(robot_seat: int)
     assert A.max() > 0  # the greedy cooks earn something in 12 steps mid-game
 
 
+NO_LEAF = PlanSettings(k=4, horizon=8, leaf_value="none")
+
+
 def test_decision_plays_a_pareto_optimal_equilibrium_sequence() -> None:
     s = mid_game_state()
-    d = decide(s, 0, GreedyCook(0.3), GreedyCook(0.3), 4, 8, np.random.default_rng(1))
+    d = decide(s, 0, [(GreedyCook(0.3), GreedyCook(0.3))], np.ones(1), NO_LEAF, np.random.default_rng(1), 400)
     assert not d.fallback and d.num_equilibria >= 1 and 1 <= d.num_pareto <= d.num_equilibria
     assert d.robot_sequence.shape == (8,)
+
+
+def test_near_the_end_the_plan_and_its_rewards_stop_at_the_horizon() -> None:
+    s = mid_game_state()
+    data = s.data.copy()
+    data[:, 6] = 395  # timestep: 5 steps left of 400
+    late = type(s)(s.layout, data)
+    d = decide(late, 0, [(GreedyCook(0.3), GreedyCook(0.3))], np.ones(1), PlanSettings(k=3, horizon=10, leaf_value="none"),
+               np.random.default_rng(2), steps_left=5)
+    assert d.robot_sequence.shape == (5,)
+    # Every payoff is a 5-step sum: replaying the pair for 5 steps gives it back exactly.
+    robot_seq, human_seq = sample_joint_sequences(late, 0, [(GreedyCook(0.3), GreedyCook(0.3))], np.zeros(3, np.int64),
+                                                  5, np.random.default_rng(2))
+    A, _, _ = payoff_matrices(late, 0, robot_seq, human_seq)
+    np.testing.assert_array_equal(A, d.robot_payoff)
+
+
+def test_the_leaf_value_is_the_critic_of_the_end_states_discounted() -> None:
+    from bnash.policies.registry import resolve_policy
+
+    robot = resolve_policy("ppo_sp", "cramped_room")
+    s = mid_game_state()
+    pairs = [(robot, resolve_policy("noop(ppo_sp,0.75)", "cramped_room"))]  # a human that often waits
+    none = decide(s, 1, pairs, np.ones(1), PlanSettings(k=3, horizon=6, leaf_value="none"), np.random.default_rng(5), 400)
+    leaf = decide(s, 1, pairs, np.ones(1), PlanSettings(k=3, horizon=6, leaf_value="critic", leaf_discount=0.9,
+                                                       leaf_scale=2.0), np.random.default_rng(5), 400)
+    robot_seq, human_seq = sample_joint_sequences(s, 1, pairs, np.zeros(3, np.int64), 6, np.random.default_rng(5))
+    _, _, ends = payoff_matrices(s, 1, robot_seq, human_seq)
+    expected = 2.0 * 0.9**6 * robot.value(ends, 1).reshape(3, 3)
+    np.testing.assert_allclose(leaf.robot_payoff - none.robot_payoff, expected)
+    np.testing.assert_allclose(leaf.human_payoff - none.human_payoff, expected)
+    assert not leaf.stats.constant and leaf.stats.spread > 0
+    # Within the episode's last H steps nothing follows the plan: no leaf is added.
+    late = decide(s, 1, pairs, np.ones(1), PlanSettings(k=3, horizon=6, leaf_value="critic"), np.random.default_rng(5), 6)
+    np.testing.assert_array_equal(late.robot_payoff, none.robot_payoff)
+
+
+def test_game_stats_flag_constant_games_and_identical_rows() -> None:
+    seqs = np.array([[0, 1], [0, 1], [2, 2]])
+    zeros = np.zeros((3, 3))
+    assert game_stats(zeros, zeros, seqs) == GameStats(True, True, 0.0, 2)
+    rows = np.array([[1.0, 2.0, 3.0]] * 3)
+    stats = game_stats(rows, zeros, seqs)
+    assert not stats.constant and stats.identical_rows and stats.spread == 2.0
+    assert not game_stats(rows.T, zeros, seqs).identical_rows
+
+
+def test_expected_type_selection_draws_sequences_in_proportion_to_the_belief() -> None:
+    rng = np.random.default_rng(0)
+    counts = np.zeros(3)
+    for _ in range(200):
+        types = systematic_types(np.array([0.5, 0.25, 0.25]), 8, rng)
+        assert types.shape == (8,) and (np.diff(types) >= 0).all()
+        counts += np.bincount(types, minlength=3)
+    np.testing.assert_allclose(counts / counts.sum(), [0.5, 0.25, 0.25])  # systematic: exact for k * b integers
+    pairs = [(GreedyCook(0.1), GreedyCook(0.1)), (GreedyCook(0.1), StayPolicy())]
+    d = decide(mid_game_state(), 0, pairs, np.array([0.75, 0.25]), PlanSettings(k=4, horizon=5, leaf_value="none"), rng,
+               400, type_selection="expected")
+    assert d.sequence_types.tolist() == [0, 0, 0, 1]
+
+
+def test_best_response_takes_the_row_with_the_best_mean() -> None:
+    pairs = [(GreedyCook(0.3), GreedyCook(0.3))]
+    d = decide(mid_game_state(), 0, pairs, np.ones(1), PlanSettings(k=4, horizon=8, leaf_value="none",
+                                                                    solver="best_response"), np.random.default_rng(3), 400)
+    # Replay the same draws: the chosen sequence is one of the rows with the best mean payoff.
+    robot_seq, human_seq = sample_joint_sequences(mid_game_state(), 0, pairs, np.zeros(4, np.int64), 8,
+                                                  np.random.default_rng(3))
+    A, _, _ = payoff_matrices(mid_game_state(), 0, robot_seq, human_seq)
+    np.testing.assert_array_equal(A, d.robot_payoff)
+    best = [i for i in range(4) if A[i].mean() == A.mean(axis=1).max()]
+    assert any(np.array_equal(d.robot_sequence, robot_seq[i]) for i in best)
+    assert d.num_equilibria == 0 and not d.fallback
+
+
+def test_the_mixed_path_plays_an_episode_from_mixed_equilibria() -> None:
+    types = [PartnerType("cook", GreedyCook(0.3), GreedyCook(0.3)), PartnerType("lazy", GreedyCook(0.3), StayPolicy())]
+    agent = BayesNashAgent(types, BayesNashSettings(k=3, horizon=4, equilibrium="mixed", leaf_value="none"), "cramped_room")
+    out = play_episodes(LAYOUT, agent, GreedyCook(0.1), 1, np.random.default_rng(4), horizon_steps=60)
+    d = agent.diagnostics()
+    assert d["decisions"] == 60 and d["fallback_rate"] == 0.0
+    assert d["mean_num_equilibria"] >= d["mean_num_pareto"] >= 1.0
+    assert out.sparse_return.shape == (1,)
+
+
+def test_ablations_k1_and_oracle() -> None:
+    types = [PartnerType("cook", GreedyCook(0.05), GreedyCook(0.05)), PartnerType("lazy", GreedyCook(0.05), StayPolicy())]
+    k1 = BayesNashAgent(types, BayesNashSettings(k=4, horizon=3, leaf_value="none", ablation="k1"), "cramped_room")
+    play_episodes(LAYOUT, k1, StayPolicy(), 1, np.random.default_rng(0), horizon_steps=20)
+    d = k1.diagnostics()
+    assert d["constant_game_share"] == 1.0 and d["mean_distinct_robot_sequences"] == 1.0  # a 1 x 1 game
+    oracle = BayesNashAgent(types, BayesNashSettings(k=2, horizon=3, leaf_value="none", ablation="oracle",
+                                                     true_type="cook"), "cramped_room")
+    play_episodes(LAYOUT, oracle, StayPolicy(), 1, np.random.default_rng(0), horizon_steps=40)
+    d = oracle.diagnostics()
+    assert d["chosen_type_share"] == {"cook": 1.0, "lazy": 0.0}  # pinned, although STAY says "lazy"
+    assert d["belief_trace"][-1, 1] > 0.9 and d["true_type_top_share"] < 0.2  # the filter itself was not fooled
 
 
 def test_stay_partner_drives_the_belief_to_the_noop_type() -> None:
@@ -76,22 +186,25 @@ def test_stay_partner_drives_the_belief_to_the_noop_type() -> None:
         PartnerType("active", GreedyCook(0.05), GreedyCook(0.05)),
         PartnerType("noop", GreedyCook(0.05), NoopPartner(GreedyCook(0.05), 0.9)),
     ]
-    agent = BayesNashAgent(types, BayesNashSettings(k=2, horizon=3), "cramped_room")
+    agent = BayesNashAgent(types, BayesNashSettings(k=2, horizon=3, leaf_value="none", true_type="noop"), "cramped_room")
     play_episodes(LAYOUT, agent, StayPolicy(), 1, np.random.default_rng(0), horizon_steps=60)
     trace = agent.diagnostics()["belief_trace"]
     assert trace.shape == (61, 2)
     assert trace[0, 1] == pytest.approx(0.5) and trace[-1, 1] > 0.9
+    d = agent.diagnostics()
+    assert d["true_type_top_share"] > 0.9 and 0 <= d["true_type_first_top_step"] < 5
 
 
 def test_agent_in_either_seat_runs_an_episode_with_every_diagnostic() -> None:
     types = [PartnerType("cook", GreedyCook(0.2), GreedyCook(0.2)), PartnerType("lazy", GreedyCook(0.2), StayPolicy())]
     for seat in (0, 1):
-        agent = BayesNashAgent(types, BayesNashSettings(k=3, horizon=4, replan_every=2), "cramped_room")
+        agent = BayesNashAgent(types, BayesNashSettings(k=3, horizon=4, replan_every=2, leaf_value="none"), "cramped_room")
         pair = (agent, GreedyCook(0.1)) if seat == 0 else (GreedyCook(0.1), agent)
         out = play_episodes(LAYOUT, *pair, 1, np.random.default_rng(seat), horizon_steps=80)
         d = agent.diagnostics()
         assert set(d) >= {"belief_trace", "chosen_type_share", "mean_num_equilibria", "mean_num_pareto",
-                          "fallback_rate", "decision_ms_median"}
+                          "fallback_rate", "decision_ms_median", "constant_game_share", "identical_rows_share",
+                          "mean_payoff_spread", "mean_distinct_robot_sequences"}
         assert d["decisions"] == 40  # replan every 2 of 80 steps
         assert sum(d["chosen_type_share"].values()) == pytest.approx(1.0)
         assert 0.0 <= d["fallback_rate"] <= 1.0 and d["mean_num_pareto"] <= d["mean_num_equilibria"]
@@ -106,7 +219,14 @@ def test_agent_in_either_seat_runs_an_episode_with_every_diagnostic() -> None:
         (BayesNashSettings(stay_prob=1.5), "stay_prob must be in [0, 1], got 1.5"),
         (BayesNashSettings(floor=-0.1), "floor must be in [0, 1], got -0.1"),
         (BayesNashSettings(equilibrium="magic"), "equilibrium must be one of"),
-        (BayesNashSettings(prior=[1.0]), "prior has 1 entries for 2 types"),
+        (BayesNashSettings(prior=[1.0], leaf_value="none"), "prior has 1 entries for 2 types"),
+        (BayesNashSettings(leaf_value="oracle"), "leaf_value must be one of ['none', 'critic'], got 'oracle'"),
+        (BayesNashSettings(leaf_discount=1.5), "leaf_discount (γ) must be in [0, 1], got 1.5"),
+        (BayesNashSettings(type_selection="mode"), "type_selection must be one of ['argmax', 'expected']"),
+        (BayesNashSettings(ablation="no_hmm"), "ablation must be one of ['none', 'k1', 'best_response', 'oracle']"),
+        (BayesNashSettings(ablation="oracle"), "ablation=oracle needs true_type"),
+        (BayesNashSettings(ablation="oracle", true_type="c", leaf_value="none"), "true_type 'c' is not in the type set"),
+        (BayesNashSettings(), "leaf_value=critic: type 'a' has a robot policy without a trained value head"),
     ],
 )
 def test_bad_settings_raise_before_any_episode(settings: BayesNashSettings, message: str) -> None:

@@ -155,12 +155,26 @@ def test_battle_of_the_sexes() -> None:
     np.testing.assert_array_equal(pareto_optimal(A, B, eq), [[0, 0], [1, 1]])
     # Mixed: the robot's (3/5, 2/5) leaves the human indifferent (2 * 3/5 = 3 * 2/5), and the
     # human's (2/5, 3/5) leaves the robot indifferent (3 * 2/5 = 2 * 3/5).
-    mixed = mixed_nash_equilibria(A, B)
+    mixed = sorted(mixed_nash_equilibria(A, B), key=lambda m: -m.robot[0])
     assert len(mixed) == 3
     np.testing.assert_allclose(mixed[0].robot, [1, 0])
-    np.testing.assert_allclose(mixed[1].human, [0, 1])
-    np.testing.assert_allclose(mixed[2].robot, [3 / 5, 2 / 5])
-    np.testing.assert_allclose(mixed[2].human, [2 / 5, 3 / 5])
+    np.testing.assert_allclose(mixed[0].human, [1, 0])
+    np.testing.assert_allclose(mixed[1].robot, [3 / 5, 2 / 5])
+    np.testing.assert_allclose(mixed[1].human, [2 / 5, 3 / 5])
+    np.testing.assert_allclose(mixed[2].human, [0, 1])
+
+
+def test_mixed_equilibria_of_a_degenerate_game_include_every_vertex() -> None:
+    # A game of tied payoffs, as the planner meets: every cell is an equilibrium, and the
+    # equilibria form one continuum whose vertices are the 2 x 3 pure profiles.
+    zeros = np.zeros((2, 3))
+    found = {(int(np.argmax(x)), int(np.argmax(y))) for x, y in mixed_nash_equilibria(zeros, zeros)}
+    assert found == {(i, j) for i in range(2) for j in range(3)}
+    # A weakly dominated row with ties: whatever the continuum, every vertex returned is an equilibrium.
+    A = np.array([[1.0, 2.0], [1.0, 0.0]])
+    B = np.array([[0.0, 1.0], [1.0, 1.0]])
+    for x, y in mixed_nash_equilibria(A, B):
+        assert (A @ y).max() <= x @ A @ y + 1e-9 and (x @ B).max() <= x @ B @ y + 1e-9
 
 
 def test_ties_count_as_equilibria() -> None:
@@ -172,7 +186,7 @@ def test_ties_count_as_equilibria() -> None:
 @given(games(max_payoff=4))
 def test_mixed_equilibria_are_best_responses_and_include_the_pure_ones(game: tuple[np.ndarray, np.ndarray]) -> None:
     A, B = game
-    if max(A.shape) > 4:  # support enumeration is exponential; keep the property test fast
+    if max(A.shape) > 4:  # vertex enumeration grows fast; keep the property test quick
         A, B = A[:4, :4], B[:4, :4]
     found = mixed_nash_equilibria(A, B)
     for x, y in found:

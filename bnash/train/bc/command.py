@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -87,16 +88,18 @@ def mlflow_callback(run_id: str) -> Callable[[EpochResult], None]:
     return lambda r: tracking.log_metrics(run_id, r.metrics, step=r.epoch)
 
 
-def progress_callback(model: str, max_epochs: int) -> Callable[[EpochResult], None]:
-    bar = tqdm(total=max_epochs, desc=f"[{model}] epochs", unit="epoch", leave=False)
+@contextlib.contextmanager
+def epoch_progress(model: str, max_epochs: int) -> Iterator[Callable[[EpochResult], None]]:
+    """A tqdm bar over the epochs, closed when the fit ends (early stopping included)."""
+    with tqdm(total=max_epochs, desc=f"[{model}] epochs", unit="epoch", leave=False) as bar:
 
-    def update(r: EpochResult) -> None:
-        m = r.metrics
-        bar.set_postfix(val_loss=f"{m['bc/val_loss']:.4f}", acc=f"{m['bc/val_accuracy']:.3f}",
-                        non_stay=f"{m['bc/val_accuracy_non_stay']:.3f}", best=r.best_epoch)
-        bar.update(1)
+        def update(r: EpochResult) -> None:
+            m = r.metrics
+            bar.set_postfix(val_loss=f"{m['bc/val_loss']:.4f}", acc=f"{m['bc/val_accuracy']:.3f}",
+                            non_stay=f"{m['bc/val_accuracy_non_stay']:.3f}", best=r.best_epoch)
+            bar.update(1)
 
-    return update
+        yield update
 
 
 def train_human_model(cfg: BCTrainConfig, model: str, log: Callable[[str], Any] = print) -> dict[str, Any]:
@@ -113,9 +116,10 @@ def train_human_model(cfg: BCTrainConfig, model: str, log: Callable[[str], Any] 
     tags = {"kind": model, "layout": layout, "seed": str(cfg.seed), "split": split}
     with tracking.run(cfg.tracking.experiment, model, params=params, tags=tags, root=cfg.tracking.root) as run_id:
         tracking.log_metrics(run_id, report.balance_metrics(parts), step=0)
-        fit = fit_bc(parts.train, parts.val, observation=cfg.observation, hidden=cfg.hidden, lr=cfg.lr,
-                     batch_size=cfg.batch_size, max_epochs=cfg.max_epochs, patience=cfg.patience, seed=cfg.seed,
-                     callbacks=[mlflow_callback(run_id), progress_callback(model, cfg.max_epochs)])
+        with epoch_progress(model, cfg.max_epochs) as progress:
+            fit = fit_bc(parts.train, parts.val, observation=cfg.observation, hidden=cfg.hidden, lr=cfg.lr,
+                         batch_size=cfg.batch_size, max_epochs=cfg.max_epochs, patience=cfg.patience, seed=cfg.seed,
+                         callbacks=[mlflow_callback(run_id), progress])
         final = score(fit.net, parts.val)
         tracking.log_metrics(run_id, report.final_metrics(fit, final), step=fit.epochs)
         metadata = report.policy_metadata(cfg, model, split, layout, fit, final, parts)

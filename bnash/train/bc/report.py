@@ -65,6 +65,7 @@ def policy_metadata(cfg: BCTrainConfig, model: str, split: str, layout: str, fit
         "val_loss": final.loss,
         "stay_share": balance_metrics(parts)["bc/stay_share"],
         "validation_by": parts.by,
+        "val_fraction": cfg.val_fraction,
         "val_games": list(parts.val_games),
         "git_commit": tracking.git_commit(),
         "unstuck": bool(cfg.unstuck),

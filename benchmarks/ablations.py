@@ -1,0 +1,149 @@
+"""What each part of the Bayes-Nash agent adds: ablations against H_proxy and PPO_SP on cramped_room.
+
+Every agent plays the same (seed, position) units as ``bnash evaluate`` (episodes seeded by the
+unit, model seed 0, both player positions), so the rows are paired and comparable:
+
+- the single policies: PPO_SP, PPO_noop^0.75 (the ingredients of the paper's type set without
+  human data; the better of the two is "best single"), PPO_BC (built from human data);
+- Bayes-Nash {PPO_SP, PPO_noop^0.75} in its default setting (leaf values from the critic), and
+  with one part removed or changed at a time: the paper's game without leaf values, k = 1 (type
+  switching, no game), best response instead of equilibria, type selection over the whole
+  belief, each type alone through the planner;
+- with partners that are one of the types (PPO_SP, and PPO_SP with noop rate 0.75), the oracle
+  that knows the true type, and the belief's accuracy: how often and how soon the HMM puts the
+  true type on top (``belief_accuracy.png``).
+
+Writes ``benchmarks/results/ablations.{json,md}`` and the plot; ends with one JSON line
+(``bayes_nash``, ``k1``, ``best_single``, ``ppo_bc``, ``constant_game_share`` for the default agent
+with H_proxy, and more). ``--quick``: 2 seeds x 2 episodes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bnash.bayes_nash.agent import BayesNashSettings
+from bnash.config import RayConfig
+from bnash.evaluate.harness import AgentSpec, PairingResult, evaluate_pairing
+from bnash.evaluate.parallel import ray_unit_runner
+from bnash.evaluate.report import format_table
+from bnash.plots import belief_accuracy_png
+from bnash.train.ray_session import ray_session
+
+LAYOUT = "cramped_room"
+RESULTS = Path(__file__).resolve().parent / "results"
+PAPER_TYPES = ["ppo_sp", "ppo_noop0.75"]
+DEFAULT = BayesNashSettings()
+
+
+def bayes_nash(name: str, types: list[str] = PAPER_TYPES, **settings: Any) -> AgentSpec:
+    return AgentSpec(name=name, bayes_nash=dataclasses.replace(DEFAULT, **settings), types=list(types))
+
+
+def agents_against(partner: str) -> list[AgentSpec]:
+    """The rows of the table for one partner."""
+    rows = [AgentSpec("PPO_SP", policy="ppo_sp"), AgentSpec("PPO_noop0.75", policy="ppo_noop0.75"),
+            AgentSpec("PPO_BC", policy="ppo_bc"),
+            bayes_nash("Bayes-Nash (default: leaf values)"),
+            bayes_nash("  without leaf values (the paper's game)", leaf_value="none"),
+            bayes_nash("  k = 1 (type switching, no game)", ablation="k1"),
+            bayes_nash("  best response, no equilibria", ablation="best_response"),
+            bayes_nash("  expected over the belief", type_selection="expected"),
+            bayes_nash("  PPO_SP type alone", types=["ppo_sp"]),
+            bayes_nash("  PPO_noop0.75 type alone", types=["ppo_noop0.75"])]
+    true_type = {"ppo_sp": "ppo_sp", "noop(ppo_sp,0.75)": "ppo_noop0.75"}.get(partner)
+    if true_type:
+        rows.append(bayes_nash(f"  oracle type ({true_type})", ablation="oracle", true_type=true_type))
+        rows[3] = dataclasses.replace(rows[3], bayes_nash=dataclasses.replace(rows[3].bayes_nash, true_type=true_type))
+    return rows
+
+
+def belief_top_curve(result: PairingResult, true_type: str) -> np.ndarray:
+    """``(T,)`` share of episodes whose belief has ``true_type`` on top after each step."""
+    traces = [d["belief_trace"] for u in result.units for d in u.diagnostics]
+    index = result.units[0].diagnostics[0]["type_names"].index(true_type)
+    return np.mean([trace[1:].argmax(axis=1) == index for trace in traces], axis=0)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="2 seeds x 2 episodes per pairing")
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--episodes-per-seed", type=int, default=20, help="even: half in each position")
+    parser.add_argument("--partners", default="h_proxy,ppo_sp,noop(ppo_sp,0.75)")
+    parser.add_argument("--num-cpus", type=int, default=2)
+    args = parser.parse_args()
+    seeds = list(range(2 if args.quick else args.seeds))
+    per_unit = 1 if args.quick else args.episodes_per_seed // 2
+    with ray_session(RayConfig(num_cpus=args.num_cpus)):
+        run(args, seeds, per_unit)
+
+
+def run(args: argparse.Namespace, seeds: list[int], per_unit: int) -> None:
+    runner = ray_unit_runner() if args.num_cpus > 1 else None
+    start = time.time()
+    table: list[dict[str, Any]] = []
+    results: dict[str, dict[str, Any]] = {}
+    curves: dict[str, np.ndarray] = {}
+    for partner_spec in args.partners.split(","):
+        partner = AgentSpec(partner_spec, policy=partner_spec)
+        results[partner_spec] = {}
+        for agent in agents_against(partner_spec):
+            t0 = time.time()
+            result = evaluate_pairing(agent, partner, LAYOUT, seeds, per_unit, 400, runner)
+            mean, stderr = result.summary()
+            diag = result.diagnostics_summary()
+            results[partner_spec][agent.name.strip()] = {"mean": mean, "stderr": stderr, "per_seed": result.per_seed_means(),
+                                                         **diag}
+            table.append({"partner": partner_spec, "agent": agent.name, "sparse return": f"{mean:.1f} ± {stderr:.1f}",
+                          "constant games": f"{diag['constant_game_share']:.1%}" if diag else "",
+                          "distinct robot sequences": f"{diag['mean_distinct_robot_sequences']:.2f}" if diag else "",
+                          "true type on top": f"{diag['true_type_top_share']:.1%}" if "true_type_top_share" in diag else ""})
+            print(f"{partner_spec:>18} | {agent.name:<42} | {mean:6.1f} ± {stderr:4.1f} | {time.time() - t0:5.0f} s",
+                  flush=True)
+            if agent.name.startswith("Bayes-Nash") and agent.bayes_nash and agent.bayes_nash.true_type:
+                curves[f"{partner_spec} (true type {agent.bayes_nash.true_type})"] = belief_top_curve(
+                    result, agent.bayes_nash.true_type)
+    md = format_table(table, ["partner", "agent", "sparse return", "constant games", "distinct robot sequences",
+                              "true type on top"])
+    print("\n" + md)
+    h = results.get("h_proxy", {})
+    bn = h.get("Bayes-Nash (default: leaf values)", {})
+    singles = {n: h[n]["mean"] for n in ("PPO_SP", "PPO_noop0.75") if n in h}
+    line: dict[str, Any] = {
+        "bayes_nash": round(bn.get("mean", float("nan")), 2),
+        "bayes_nash_no_leaf": round(h.get("without leaf values (the paper's game)", {}).get("mean", float("nan")), 2),
+        "k1": round(h.get("k = 1 (type switching, no game)", {}).get("mean", float("nan")), 2),
+        "best_response": round(h.get("best response, no equilibria", {}).get("mean", float("nan")), 2),
+        "expected": round(h.get("expected over the belief", {}).get("mean", float("nan")), 2),
+        "best_single": round(max(singles.values()), 2) if singles else None,
+        "ppo_bc": round(h.get("PPO_BC", {}).get("mean", float("nan")), 2),
+        "constant_game_share": round(bn.get("constant_game_share", float("nan")), 4),
+        "constant_game_share_no_leaf": round(h.get("without leaf values (the paper's game)", {}).get("constant_game_share",
+                                                                                                 float("nan")), 4),
+    }
+    if "ppo_sp" in results:
+        line["bayes_nash_with_ppo_sp"] = round(results["ppo_sp"]["Bayes-Nash (default: leaf values)"]["mean"], 2)
+        line["ppo_sp_with_ppo_sp"] = round(results["ppo_sp"]["PPO_SP"]["mean"], 2)
+    if not args.quick:
+        RESULTS.mkdir(exist_ok=True)
+        (RESULTS / "ablations.md").write_text(
+            f"`benchmarks/ablations.py`: cramped_room, {len(seeds)} seeds x {2 * per_unit} episodes per pairing;"
+            " mean ± standard error across seeds.\n\n" + md + "\n")
+        (RESULTS / "ablations.json").write_text(json.dumps(
+            {"seeds": seeds, "episodes_per_seed": 2 * per_unit, "wall_clock_s": time.time() - start, "results": results,
+             "summary": line}, indent=1, default=float))
+        if curves:
+            belief_accuracy_png(curves, RESULTS / "belief_accuracy.png")
+    print(json.dumps(line))
+
+
+if __name__ == "__main__":
+    main()
