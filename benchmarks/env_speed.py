@@ -4,7 +4,9 @@ Figures (cramped_room, uniform random joint actions, one core):
   (a) steps/s of one game, encoding included: bnash ``step`` + lossless grid vs the reference
       ``get_state_transition`` + ``lossless_state_encoding``;
   (b) steps/s of a batch of 1024 games, encoding included;
-  (c) milliseconds to copy one state into 16 branches and step them 10 steps (the planner's move).
+  (c) milliseconds to copy one state into 16 branches and step them 10 steps (the planner's move);
+  (d) observations of 1024 states per second: bnash's compact features beside the 2019
+      ``featurize_state`` features (motion-planning distances from tables built once per layout).
 
 Prints a table, then one JSON line. ``--quick`` keeps it under a minute.
 """
@@ -25,6 +27,7 @@ import numpy as np
 
 from bnash.env.dynamics import rollout, step
 from bnash.env.encoding import Encoder
+from bnash.env.featurize import Featurizer2019
 from bnash.env.layouts import load_layout
 from bnash.env.reference import reference_actions, reference_mdp, to_reference
 from bnash.env.state import start_state
@@ -102,14 +105,32 @@ def main() -> None:
                 s, _ = mdp.get_state_transition(s, ref_branch_joint[b][t])
         return 1
 
+    # (d) encodings of 1024 mid-game states
+    mid = batch
+    for t in range(200):
+        mid = step(mid, actions[t]).state
+    featurizer = Featurizer2019(layout)
+
+    def compact_features() -> int:
+        encoder.features(mid)
+        return 1024
+
+    def features_2019() -> int:
+        featurizer.features(mid)
+        return 1024
+
     bnash_branch()  # compile before timing
     bnash_single()
+    compact_features()
+    features_2019()
     figures = {
         "single_steps_per_s": rate(bnash_single, seconds, repeats),
         "reference_single_steps_per_s": rate(reference_single, seconds, repeats),
         "batch1024_steps_per_s": rate(bnash_batch, seconds, repeats),
         "branch_16x10_ms": 1e3 / rate(bnash_branch, seconds, repeats),
         "reference_branch_16x10_ms": 1e3 / rate(reference_branch, seconds, repeats),
+        "compact_features_states_per_s": rate(compact_features, seconds, repeats),
+        "featurize_2019_states_per_s": rate(features_2019, seconds, repeats),
     }
     figures["single_ratio"] = figures["single_steps_per_s"] / figures["reference_single_steps_per_s"]
 
@@ -121,6 +142,8 @@ def main() -> None:
     print(f"{'(b) 1024 games, steps/s':<34}{figures['batch1024_steps_per_s']:>14,.0f}{'':>14}{'>= 1e6':>12}")
     print(f"{'(c) 16 branches x 10 steps, ms':<34}{figures['branch_16x10_ms']:>14.3f}"
           f"{figures['reference_branch_16x10_ms']:>14.3f}{'<= 0.5':>12}")
+    print(f"{'(d) compact features, states/s':<34}{figures['compact_features_states_per_s']:>14,.0f}")
+    print(f"{'    2019 features, states/s':<34}{figures['featurize_2019_states_per_s']:>14,.0f}")
     print(json.dumps({k: round(v, 4) for k, v in figures.items()}))
 
 

@@ -98,6 +98,9 @@ def load_types(
                 policy.check_layout(layout)
             except ValueError as err:
                 raise ValueError(f"type {spec.name!r}, {role} policy: {err}") from err
+            if not policy.has_action_probs:
+                raise ValueError(f"type {spec.name!r}, {role} policy {getattr(spec, role)!r} defines no action_probs:"
+                                 " a type's model must give its action distribution (bnash.policies.base)")
             if not policy.history_free:
                 raise ValueError(
                     f"type {spec.name!r}, {role} policy {getattr(spec, role)!r} depends on its own past actions"

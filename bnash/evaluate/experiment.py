@@ -61,7 +61,7 @@ def player_spec(cfg: PlayerConfig, models_root: str | None = None) -> AgentSpec:
             raise EvaluationConfigError(f"cannot import _target_ {cfg._target_!r}: {err}") from err
         if not (inspect.isclass(cls) and issubclass(cls, Policy)):
             raise EvaluationConfigError(f"_target_ {cfg._target_!r} is not a bnash Policy subclass")
-        params = dict(cfg.params)
+        params = dict(cfg.params or {})
         takes_layout = "layout" in inspect.signature(cls).parameters
 
         make: Any = cls  # a user class: its constructor is known only at run time
@@ -69,13 +69,28 @@ def player_spec(cfg: PlayerConfig, models_root: str | None = None) -> AgentSpec:
         def factory(layout: str) -> Policy:
             return make(layout=layout, **params) if takes_layout else make(**params)
 
-        return AgentSpec(name=cfg.name or class_name, factory=factory)
+        # Two settings of one class must not log under one name: the label carries the params.
+        label = class_name + (f"({', '.join(f'{k}={v}' for k, v in sorted(params.items()))})" if params else "")
+        return AgentSpec(name=cfg.name or label, factory=factory)
     if cfg.kind == "bayes_nash":
         return AgentSpec(name=cfg.name or "bayes_nash", bayes_nash=cfg.bayes_nash, types=list(cfg.types),
                          models_dir=models_root)
     if cfg.kind != "policy":
         raise EvaluationConfigError(f"player kind must be 'policy' or 'bayes_nash', got {cfg.kind!r}")
     return AgentSpec(name=cfg.name or cfg.policy, policy=cfg.policy, models_dir=models_root)
+
+
+def agent_params(spec: AgentSpec) -> dict[str, Any]:
+    """A player's settings as nested params (flattened by tracking: ``agent.bayes_nash.k``, ...);
+    the Bayes-Nash settings only for a Bayes-Nash agent."""
+    if spec.bayes_nash is not None:
+        types = [t if isinstance(t, str) else dataclasses.asdict(t) if dataclasses.is_dataclass(t) else dict(t)
+                 for t in spec.types]
+        return {"name": spec.name, "kind": "bayes_nash", "types": str(types),
+                "bayes_nash": dataclasses.asdict(spec.bayes_nash)}
+    if spec.factory is not None:
+        return {"name": spec.name, "kind": "user_class"}
+    return {"name": spec.name, "kind": "policy", "policy": spec.policy}
 
 
 def check_players(layout: str, players: list[AgentSpec], seeds: list[int], episodes_per_seed: int) -> None:
@@ -181,9 +196,10 @@ def experiment_command(cfg: ExperimentConfig, log: Any = print, specs: Specs | N
             for condition, agents in conditions.items():
                 for agent in agents:
                     t0 = time.time()
-                    child_params = {"experiment": exp_name, "condition": condition, "agent": agent.name,
-                                    "partner": partner.name, "seeds": str(cfg.seeds),
-                                    "episodes_per_seed": cfg.episodes_per_seed}
+                    child_params = {"experiment": exp_name, "condition": condition, "agent": agent_params(agent),
+                                    "partner": agent_params(partner), "env": dataclasses.asdict(cfg.env),
+                                    "seeds": str(cfg.seeds), "episodes_per_seed": cfg.episodes_per_seed,
+                                    "model_seeds": str(sorted({model_seed_for(agent, layout, s) for s in cfg.seeds}))}
                     with tracking.run(cfg.tracking.experiment, f"{exp_name}/{condition}/{agent.name}",
                                       params=child_params, root=cfg.tracking.root, parent_run_id=parent_id,
                                       tags={"kind": "experiment_pairing", "condition": condition}) as run_id:

@@ -79,6 +79,7 @@ class UnitResult:
     sparse_returns: list[float]
     diagnostics: list[dict[str, Any]]
     states: list[Any] | None = None
+    scores: list[float] | None = None
 
 
 def run_unit(
@@ -101,7 +102,7 @@ def run_unit(
     diagnostics = []
     if isinstance(robot, BayesNashAgent):
         diagnostics = [robot.diagnostics(g) for g in range(num_episodes)]
-    return UnitResult(seed, position, batch.sparse_return.astype(float).tolist(), diagnostics, batch.states)
+    return UnitResult(seed, position, batch.sparse_return.astype(float).tolist(), diagnostics, batch.states, batch.scores)
 
 
 @dataclass(frozen=True)

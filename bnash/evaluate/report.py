@@ -19,9 +19,11 @@ import numpy as np
 
 from bnash import tracking
 from bnash.env.layouts import load_layout
-from bnash.env.render import episode_gif
+from bnash.env.render import DEFAULT_TILE_PX, episode_gif
 from bnash.evaluate.harness import PairingResult
 from bnash.plots import belief_trace_png
+
+GIF_MIN_WIDTH_PX = 420
 
 
 def pairing_metrics(result: PairingResult) -> dict[str, float]:
@@ -58,7 +60,11 @@ def write_pairing_artifacts(result: PairingResult, out_dir: Path, layout: str, g
         states = result.units[0].states
         if states is None:
             raise ValueError("a GIF needs the first unit's states: evaluate with keep_first_states=True")
-        files.append(episode_gif(load_layout(layout), states, out_dir / "episode.gif", fps=8))
+        lay = load_layout(layout)
+        # At least GIF_MIN_WIDTH_PX wide, whatever the layout, with the step and the score on top.
+        tile_px = max(DEFAULT_TILE_PX, -(-GIF_MIN_WIDTH_PX // lay.width))
+        files.append(episode_gif(lay, states, out_dir / "episode.gif", tile_px=tile_px, fps=8,
+                                 scores=result.units[0].scores))
     return files
 
 

@@ -26,12 +26,14 @@ class EpisodeBatch:
         shaped_return: ``(N, 2)`` shaped return per seat.
         joint_actions: ``(T, N, 2)`` the actions played, by seat.
         states: the ``T + 1`` states of game 0, for rendering (None unless kept).
+        scores: the team's sparse return of game 0 so far, at each of those states (None unless kept).
     """
 
     sparse_return: np.ndarray
     shaped_return: np.ndarray
     joint_actions: np.ndarray
     states: list[BatchState] | None
+    scores: list[float] | None = None
 
     @property
     def num_episodes(self) -> int:
@@ -58,6 +60,7 @@ def play_episodes(
     shaped = np.zeros((num_episodes, 2), dtype=np.int64)
     actions = np.empty((horizon_steps, num_episodes, 2), dtype=np.int64)
     states = [state.select(0)] if keep_states else None
+    scores = [0.0] if keep_states else None
     for t in range(horizon_steps):
         actions[t, :, 0] = seat0.act(state, 0, rng)
         actions[t, :, 1] = seat1.act(state, 1, rng)
@@ -67,9 +70,10 @@ def play_episodes(
         sparse += result.sparse_reward.sum(axis=1)
         shaped += result.shaped_reward
         state = result.state
-        if states is not None:
+        if states is not None and scores is not None:
             states.append(state.select(0))
-    return EpisodeBatch(sparse, shaped, actions, states)
+            scores.append(float(sparse[0]))
+    return EpisodeBatch(sparse, shaped, actions, states, scores)
 
 
 def mean_and_stderr(values: np.ndarray) -> tuple[float, float]:

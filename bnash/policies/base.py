@@ -4,17 +4,23 @@ A policy plays one seat (0 or 1) in each of B games on one layout. It reads the 
 itself, so each policy brings its own encoding and the planner can roll any pair of policies out
 from any state.
 
-- ``action_probs(state, seat)`` -> ``(B, 6)`` the action distribution; pure, no history.
+**An acting policy** (any partner the harness plays with) needs three methods:
+
 - ``act(state, seat, rng)`` -> ``(B,)`` actions; a policy with history-dependent rules (the
-  unstuck rule, the Bayes-Nash belief) applies them here.
-- ``observe(state, joint_actions, seat)`` is called after each step with the state *before* the
-  step and the joint actions taken, so a policy can learn from what its partner did.
-- ``reset()`` starts a new episode.
+  unstuck rule, the Bayes-Nash belief) applies them here;
+- ``observe(state, joint_actions, seat)``, called after each step with the state *before* the
+  step and the joint actions taken, so a policy can learn from what its partner did;
+- ``reset()``, at the start of each episode.
+
+**A type's model** (a Bayes-Nash type's robot or human policy, which the planner rolls out and the
+HMM scores) also needs ``action_probs(state, seat)`` -> ``(B, 6)``: the action distribution, a
+function of the state alone (``history_free``). A policy that defines ``action_probs`` gets
+``act`` for free (a draw from it); one that defines only ``act`` can play but cannot be a type.
 """
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
+from abc import ABC
 
 import numpy as np
 
@@ -22,8 +28,8 @@ from bnash.env import constants as C
 from bnash.env.state import BatchState
 
 
-class Policy(ABC):
-    """Base class. Subclasses implement :meth:`action_probs` and may override the rest.
+class Policy(ABC):  # noqa: B024 - abstract by contract: a subclass defines act or action_probs
+    """Base class. Subclasses implement :meth:`act` or :meth:`action_probs` (see the module docstring).
 
     Attributes:
         name: a readable name, used in logs and results.
@@ -39,12 +45,22 @@ class Policy(ABC):
     def reset(self) -> None:
         """Start a new episode: forget any history."""
 
-    @abstractmethod
     def action_probs(self, state: BatchState, seat: int) -> np.ndarray:
         """``(B, 6)`` float64 probabilities of each action for the player in ``seat``."""
+        raise NotImplementedError(
+            f"policy {self.name!r} ({type(self).__name__}) only acts: it defines no action_probs, which a"
+            " Bayes-Nash type's model needs"
+        )
+
+    @property
+    def has_action_probs(self) -> bool:
+        """Whether this policy can be a type's model (it defines :meth:`action_probs`)."""
+        return type(self).action_probs is not Policy.action_probs
 
     def act(self, state: BatchState, seat: int, rng: np.random.Generator) -> np.ndarray:
-        """``(B,)`` int64 actions sampled from :meth:`action_probs`."""
+        """``(B,)`` int64 actions, by default sampled from :meth:`action_probs`."""
+        if not self.has_action_probs:
+            raise NotImplementedError(f"policy {type(self).__name__} defines neither act nor action_probs")
         return sample_actions(self.action_probs(state, seat), rng)
 
     def observe(self, state: BatchState, joint_actions: np.ndarray, seat: int) -> None:

@@ -26,9 +26,10 @@ def test_user_partner_by_import_path_is_evaluated(tmp_path: Path, capsys) -> Non
 
     AlwaysInteract.calls = 0
     summary = _run_evaluate(tmp_path, "agent.kind=policy", "agent.policy=random", "agent.name=random",
-                            "partner._target_=user_partner.AlwaysInteract", "+partner.params.bias=2.0",
+                            "partner._target_=user_partner.AlwaysInteract", "partner.params={bias:2.0}",
                             capsys=capsys)
-    assert summary["partner"] == "AlwaysInteract" and summary["agent"] == "random"
+    # No "+" needed, and the label carries the params so that two settings never log as one.
+    assert summary["partner"] == "AlwaysInteract(bias=2.0)" and summary["agent"] == "random"
     assert AlwaysInteract.calls >= 30 * 2  # it played every step of every unit
     tracking.configure(tmp_path / "mlruns")
     runs = tracking.search_runs("bnash-eval", root=tmp_path / "mlruns")
@@ -67,3 +68,21 @@ def test_results_do_not_depend_on_how_units_are_run() -> None:
     assert {u.position for u in serial.units} == {"agent_first", "agent_second"}
     means = serial.per_seed_means()
     assert serial.summary()[0] == pytest.approx(np.mean(list(means.values())))
+
+
+def test_the_episode_gif_is_readable_and_shows_the_score(tmp_path: Path, capsys) -> None:
+    import imageio.v3 as iio
+
+    from bnash.evaluate.harness import run_unit
+
+    unit = run_unit(AgentSpec("ppo_sp", policy="ppo_sp"), AgentSpec("ppo_sp", policy="ppo_sp"), "cramped_room", 0,
+                    "agent_first", 1, 60, keep_states=True)
+    assert unit.states is not None and unit.scores is not None and len(unit.scores) == len(unit.states) == 61
+    assert unit.scores[-1] == unit.sparse_returns[0] and unit.scores == sorted(unit.scores)
+    main(["evaluate", *[o for o in FAST if o != "gif=false"], "gif=true", "agent.kind=policy", "agent.policy=ppo_sp",
+          "partner.policy=ppo_sp", f"tracking.root={tmp_path / 'mlruns'}", f"output_dir={tmp_path / 'out'}",
+          f"hydra.run.dir={tmp_path / 'h'}"])
+    (gif,) = (tmp_path / "out").rglob("episode.gif")
+    frames = iio.imread(gif, index=None)
+    assert frames.shape[2] >= 400  # wide enough to read: (frames, height, width, channels)
+    assert frames.shape[1] > 4 * frames.shape[2] // 5  # cramped_room's 4 x 5 tiles plus the HUD strip on top

@@ -33,7 +33,19 @@ def test_main_job_smoke_mode_writes_the_figure_table_and_json(tmp_path: Path, ca
     children = [r for r in runs if r.data.tags.get("kind") == "experiment_pairing"]
     assert len(parents) == 2 and len(children) == 12
     assert all(r.info.status == "FINISHED" for r in runs)
-    bayes = [r for r in children if r.data.params["agent"] == "Bayes-Nash"]
-    assert all("bnash/fallback_rate" in r.data.metrics for r in bayes)
+    bayes = [r for r in children if r.data.params["agent.name"] == "Bayes-Nash"]
+    assert len(bayes) == 4 and all("bnash/fallback_rate" in r.data.metrics for r in bayes)
+    assert all("bnash/constant_game_share" in r.data.metrics for r in bayes)
     # The smoke experiment's bayes_nash settings reached every Bayes-Nash agent: k = 2, H = 4.
     assert all(r.data.metrics["bnash/mean_num_equilibria"] <= 4 for r in bayes)
+    # Every child carries its agent's settings as flat params, the Bayes-Nash ones only on Bayes-Nash.
+    for r in bayes:
+        p = r.data.params
+        assert (p["agent.bayes_nash.k"], p["agent.bayes_nash.horizon"]) == ("2", "4")
+        for key in ("stay_prob", "floor", "leaf_value", "leaf_discount", "type_selection", "ablation"):
+            assert f"agent.bayes_nash.{key}" in p, key
+        assert "ppo_noop0.75" in p["agent.types"] and p["env.layout"] == "cramped_room" and p["model_seeds"] == "[0]"
+    for r in children:
+        assert r.data.params["partner.name"] in ("PPO_SP", "H_proxy") and "env.horizon_steps" in r.data.params
+        if r not in bayes:
+            assert not any(k.startswith("agent.bayes_nash.") for k in r.data.params), r.data.params
