@@ -20,6 +20,7 @@ import ray
 
 from bnash import sweeps, tracking
 from bnash.bayes_nash.agent import BayesNashSettings
+from bnash.bayes_nash.types import TypeSpec
 from bnash.config import EvaluateConfig, ExperimentConfig, PlayerConfig
 from bnash.env.layouts import load_layout
 from bnash.evaluate.harness import AgentSpec, PairingResult, evaluate_pairing, model_seed_for
@@ -84,7 +85,7 @@ def agent_params(spec: AgentSpec) -> dict[str, Any]:
     """A player's settings as nested params (flattened by tracking: ``agent.bayes_nash.k``, ...);
     the Bayes-Nash settings only for a Bayes-Nash agent."""
     if spec.bayes_nash is not None:
-        types = [t if isinstance(t, str) else dataclasses.asdict(t) if dataclasses.is_dataclass(t) else dict(t)
+        types = [t if isinstance(t, str) else dataclasses.asdict(t) if isinstance(t, TypeSpec) else dict(t)
                  for t in spec.types]
         return {"name": spec.name, "kind": "bayes_nash", "types": str(types),
                 "bayes_nash": dataclasses.asdict(spec.bayes_nash)}
