@@ -1,5 +1,6 @@
 # @package _global_
-# Sweep the game size k and the planning horizon H of the Bayes-Nash agent, against both partners.
+# Sweep the game size k and the planning horizon H of the Bayes-Nash agent, with and without leaf
+# values, against both partners: 5 x 4 x 2 x 2 = 80 jobs.
 #   bnash evaluate +sweep=k_horizon                       (local Ray, 2 CPUs)
 #   bnash evaluate +sweep=k_horizon hydra.launcher.address=HEAD:6379   (a Ray cluster)
 defaults:
@@ -9,8 +10,9 @@ hydra:
   mode: MULTIRUN
   sweeper:
     params:
-      agent.bayes_nash.k: 2,4,8
-      agent.bayes_nash.horizon: 5,10,20
+      agent.bayes_nash.k: 1,2,4,8,16
+      agent.bayes_nash.horizon: 5,10,20,40
+      agent.bayes_nash.leaf_value: none,critic
       partner.policy: ppo_sp,h_proxy
   callbacks:
     mlflow_sweep:

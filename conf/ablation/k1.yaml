@@ -1,0 +1,4 @@
+# @package _global_
+# k = 1: one sequence per player, no game; type switching only.
+agent:
+  bayes_nash: {ablation: k1}
