@@ -5,14 +5,22 @@ The backend is a SQLite database, ``<root>/mlflow.db``, with artifacts under ``<
 also be the URL of an ``mlflow server`` (``http://127.0.0.1:5000``), e.g. one serving that folder.
 
 :func:`run` is a context manager: the run is marked FINISHED on success and FAILED on any
-exception, Ctrl-C or SIGTERM, so a killed job never stays RUNNING. Params are flattened to
-``group.key`` names so the MLflow compare view lines runs up.
+exception, Ctrl-C or SIGTERM. Params are flattened to ``group.key`` names so the MLflow compare
+view lines runs up.
+
+Runs heal. A SIGKILL (or a crash of the machine) leaves no chance to close a run, so every run
+carries its owner as tags (host, pid and the process's start time) while it is RUNNING, and every
+bnash process that opens a tracking store first marks the RUNNING runs whose owner on this host is
+gone as KILLED, with a ``bnash.healed`` tag saying why (:func:`heal`). The first use of a local
+store happens under a file lock, so parallel jobs on a fresh root do not race to create the tables.
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
+import socket
 import subprocess
 import time
 from collections.abc import Iterator, Mapping
@@ -20,11 +28,20 @@ from pathlib import Path
 from typing import Any
 
 import mlflow
+from filelock import FileLock
 from mlflow.tracking import MlflowClient
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_ROOT = PROJECT_ROOT / "mlruns"
 _MAX_PARAM_CHARS = 6000  # MLflow's limit on one param value
+OWNER_HOST_TAG = "bnash.owner_host"  # the machine of the process that holds the run open
+OWNER_PID_TAG = "bnash.owner_pid"  # its pid
+OWNER_ID_TAG = "bnash.owner_id"  # boot id and start time of that process: a reused pid is not the owner
+HEALED_TAG = "bnash.healed"  # why heal() ended the run
+END_REASON_TAG = "bnash.end_reason"  # why a run ended FAILED: the exception, the signal or Ctrl-C
+_LOCK_TIMEOUT_S = 120  # waiting longer for another process's first use of the store means it is stuck
+_MAX_SEARCH = 50_000  # MLflow's largest page of a search
+_ready: set[str] = set()  # tracking URIs this process has created (if needed) and healed
 
 
 def _is_server(root: str | Path) -> bool:
@@ -40,11 +57,105 @@ def tracking_uri(root: str | Path = DEFAULT_ROOT) -> str:
     return f"sqlite:///{root / 'mlflow.db'}"
 
 
+def _store_lock(root: str | Path) -> contextlib.AbstractContextManager[Any]:
+    """A file lock beside a local store (none for a server, which serialises its own writes)."""
+    if _is_server(root):
+        return contextlib.nullcontext()
+    return FileLock(str(Path(root).resolve() / ".mlflow.db.lock"), timeout=_LOCK_TIMEOUT_S)
+
+
 def configure(root: str | Path = DEFAULT_ROOT) -> str:
-    """Point MLflow at ``root``; returns the tracking URI."""
+    """Point MLflow at ``root``; returns the tracking URI.
+
+    The first call for a root in a process creates the store's tables under a file lock (two
+    processes that start together on a fresh root would otherwise both try, and one would fail with
+    ``table ... already exists``) and heals the runs of dead owners.
+    """
     uri = tracking_uri(root)
     mlflow.set_tracking_uri(uri)
+    if uri not in _ready:
+        with _store_lock(root):
+            _retry(lambda: MlflowClient().search_experiments(max_results=1))  # creates the tables if needed
+            _retry(lambda: _heal(root))
+        _ready.add(uri)
     return uri
+
+
+# --- owners of RUNNING runs, and healing the runs of dead owners ---
+
+
+def _boot_id() -> str:
+    try:
+        return Path("/proc/sys/kernel/random/boot_id").read_text().strip()
+    except OSError:
+        return ""
+
+
+def _process_start(pid: int) -> str | None:
+    """The start time of process ``pid`` in clock ticks since boot; None if it is gone or a zombie."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return None
+    except OSError:  # no /proc (not Linux): all we can tell is whether the pid exists
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return None
+        except PermissionError:
+            pass
+        return "?"
+    fields = stat.rsplit(")", 1)[1].split()  # the command name may hold spaces and parentheses
+    return None if fields[0] in ("Z", "X") else fields[19]
+
+
+def owner_tags() -> dict[str, str]:
+    """The tags that name this process as the owner of a run."""
+    pid = os.getpid()
+    return {OWNER_HOST_TAG: socket.gethostname(), OWNER_PID_TAG: str(pid),
+            OWNER_ID_TAG: f"{_boot_id()}:{_process_start(pid)}"}
+
+
+def owner_alive(tags: Mapping[str, str]) -> bool | None:
+    """Whether the owner a run's tags name still runs; None when this process cannot tell (no owner
+    tags, as written by older bnash versions, or an owner on another host)."""
+    host, pid, owner_id = tags.get(OWNER_HOST_TAG), tags.get(OWNER_PID_TAG), tags.get(OWNER_ID_TAG)
+    if host is None or pid is None or owner_id is None or not pid.isdigit():
+        return None
+    if host != socket.gethostname():
+        return None
+    boot, _, started = owner_id.partition(":")
+    if boot != _boot_id():
+        return False  # the machine has restarted since
+    now = _process_start(int(pid))
+    return now is not None and (now == started or "?" in (now, started))
+
+
+def _heal(root: str | Path) -> list[str]:
+    client = MlflowClient()
+    experiments = [e.experiment_id for e in client.search_experiments(max_results=_MAX_SEARCH)]
+    healed = []
+    for i in range(0, len(experiments), 100):
+        for found in client.search_runs(experiments[i : i + 100], "attributes.status = 'RUNNING'", max_results=_MAX_SEARCH):
+            run_id = found.info.run_id
+            tags = client.get_run(run_id).data.tags  # fresh: its owner may have just reopened it
+            if owner_alive(tags) is not False:
+                continue
+            why = (f"marked KILLED on {time.strftime('%Y-%m-%d %H:%M:%S')} by pid {os.getpid()}: its owner, pid"
+                   f" {tags[OWNER_PID_TAG]} on {tags[OWNER_HOST_TAG]}, ended without closing it (SIGKILL, crash"
+                   " or power loss)")
+            client.set_tag(run_id, HEALED_TAG, why)
+            client.set_terminated(run_id, status="KILLED")
+            healed.append(run_id)
+    return healed
+
+
+def heal(root: str | Path = DEFAULT_ROOT) -> list[str]:
+    """Mark every RUNNING run of ``root`` whose owner on this host is gone as KILLED, with a
+    ``bnash.healed`` tag saying why; returns their ids. Runs owned on other hosts are left alone."""
+    configure(root)
+    with _store_lock(root):
+        return _retry(lambda: _heal(root))
 
 
 def experiment_id(name: str, root: str | Path = DEFAULT_ROOT) -> str:
@@ -126,14 +237,17 @@ def open_run(
     Prefer :func:`run`; this is for callers that open and close a run in different calls.
     """
     exp = experiment_id(experiment, root)
-    all_tags = {"git_commit": git_commit(), **(tags or {})}
+    all_tags = {"git_commit": git_commit(), **(tags or {}), **owner_tags()}
     if parent_run_id is not None:
         all_tags["mlflow.parentRunId"] = parent_run_id
     client = MlflowClient()
     if resume_run_id is not None:
-        client.update_run(resume_run_id, status="RUNNING")
-        for key, value in all_tags.items():
-            client.set_tag(resume_run_id, key, value)
+        # Under the store's lock, owner first: a heal() in another process must not see the run
+        # RUNNING under its dead previous owner.
+        with _store_lock(root):
+            for key, value in all_tags.items():
+                client.set_tag(resume_run_id, key, value)
+            client.update_run(resume_run_id, status="RUNNING")
         return resume_run_id
     run_id = str(client.create_run(exp, run_name=run_name, tags=all_tags).info.run_id)
     if params:
@@ -167,6 +281,10 @@ def run(
         with _sigterm_raises():
             yield run_id
         status = "FINISHED"
+    except BaseException as err:
+        why = "interrupted (Ctrl-C)" if isinstance(err, KeyboardInterrupt) else f"{type(err).__name__}: {err}"
+        _retry(lambda: MlflowClient().set_tag(run_id, END_REASON_TAG, why[:_MAX_PARAM_CHARS]))
+        raise
     finally:
         close_run(run_id, status)
 
@@ -190,6 +308,16 @@ def log_metrics(run_id: str, metrics: Mapping[str, float], step: int) -> None:
     ]
     if batch:
         _retry(lambda: MlflowClient().log_batch(run_id, metrics=batch))
+
+
+def set_tag(run_id: str, key: str, value: str) -> None:
+    _retry(lambda: MlflowClient().set_tag(run_id, key, value))
+
+
+def last_step(run_id: str, metric: str) -> int:
+    """The largest step at which ``metric`` was logged in the run, -1 if never."""
+    history = _retry(lambda: MlflowClient().get_metric_history(run_id, metric))
+    return max((int(m.step) for m in history), default=-1)
 
 
 def log_artifact(run_id: str, path: str | Path, artifact_path: str | None = None) -> None:

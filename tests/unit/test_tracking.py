@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
 from pathlib import Path
 
 import pytest
+from mlflow.tracking import MlflowClient
 
 from bnash import tracking
 
@@ -33,3 +35,33 @@ def test_flatten_names_nested_params() -> None:
         "agent.bayes_nash.k": "4",
         "seeds": "[0, 1]",
     }
+
+
+def test_heal_ends_only_the_runs_whose_owner_on_this_host_is_gone(tmp_path: Path) -> None:
+    root = tmp_path / "mlruns"
+    dead = subprocess.Popen(["true"])
+    dead.wait()  # its pid names no process any more
+    mine = tracking.owner_tags()
+    gone = {**mine, tracking.OWNER_PID_TAG: str(dead.pid)}
+    reused = {**mine, tracking.OWNER_ID_TAG: mine[tracking.OWNER_ID_TAG] + "0"}  # a live pid, another process
+    elsewhere = {**gone, tracking.OWNER_HOST_TAG: "another-host"}
+    ids = {}
+    for name, tags in {"alive": mine, "gone": gone, "reused": reused, "elsewhere": elsewhere, "legacy": {}}.items():
+        ids[name] = tracking.open_run("t", name, root=root)
+        client = MlflowClient(tracking.tracking_uri(root))
+        for key in (tracking.OWNER_HOST_TAG, tracking.OWNER_PID_TAG, tracking.OWNER_ID_TAG):
+            if key in tags:
+                client.set_tag(ids[name], key, tags[key])
+            else:
+                client.delete_tag(ids[name], key)
+    assert sorted(tracking.heal(root)) == sorted([ids["gone"], ids["reused"]])
+    status = {name: tracking.get_run(i).info.status for name, i in ids.items()}
+    assert status == {"alive": "RUNNING", "gone": "KILLED", "reused": "KILLED", "elsewhere": "RUNNING", "legacy": "RUNNING"}
+    assert f"pid {dead.pid} on" in tracking.get_run(ids["gone"]).data.tags[tracking.HEALED_TAG]
+    assert tracking.heal(root) == []  # nothing left to heal
+
+
+def test_a_failed_run_says_why(tmp_path: Path) -> None:
+    with pytest.raises(ValueError), tracking.run("t", "boom", root=tmp_path / "mlruns") as run_id:
+        raise ValueError("bad value 3")
+    assert tracking.get_run(run_id).data.tags[tracking.END_REASON_TAG] == "ValueError: bad value 3"
