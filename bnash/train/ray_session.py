@@ -1,14 +1,116 @@
-"""Starting and stopping Ray: a local instance on a few cores, or an existing cluster by address."""
+"""Starting and stopping Ray: a local instance on a few cores, or an existing cluster by address.
+
+A local instance (:func:`start_local_ray`) is private to this machine and to this process:
+
+- **Loopback only.** Ray has no authentication, and by default its GCS, raylet, object manager,
+  workers and agents listen on every interface. Ray's C++ servers listen on 127.0.0.1 only when
+  the node's IP is 127.0.0.1, and ``ray.init(_node_ip_address="127.0.0.1")`` alone does not give
+  that on Linux: Ray replaces a loopback address by the machine's outward one
+  (``services.resolve_ip_for_localhost``) unless it runs in its single-machine mode, the one it uses
+  on macOS and Windows. That mode is switched on for the ``ray.init`` call only, and the result is
+  checked: the node's IP must come out as 127.0.0.1. The dashboard stays off.
+- **Tied to the driver.** A watchdog process (:mod:`bnash.train.ray_watchdog`) ends every process
+  of the session once the driver is gone, however it died (a SIGKILL included).
+
+A cluster (``cfg.address``) binds where its ``ray start`` said: see ``launchers/README.md``.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import os
+import subprocess
+import sys
+import uuid
 from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import IO, Any
 
 import ray
 
 from bnash.config import RayConfig
+from bnash.train.ray_watchdog import OWNER_ENV
+
+LOOPBACK = "127.0.0.1"
+_WATCHDOG_EXIT_S = 15.0  # the watchdog's own grace periods, with room to spare
+
+
+class RaySessionError(RuntimeError):
+    """A local Ray session could not start as bnash requires (e.g. not on loopback)."""
+
+
+@dataclass
+class LocalRay:
+    """A running local Ray session and its watchdog; :meth:`stop` shuts both down."""
+
+    token: str
+    watchdog: subprocess.Popen[bytes]
+
+    def stop(self) -> None:
+        try:
+            ray.shutdown()
+        finally:
+            pipe: IO[bytes] | None = self.watchdog.stdin
+            if pipe is not None:
+                pipe.close()  # tells the watchdog to end whatever of the session is left
+            try:
+                self.watchdog.wait(timeout=_WATCHDOG_EXIT_S)
+            except subprocess.TimeoutExpired:
+                self.watchdog.kill()
+
+
+@contextlib.contextmanager
+def _single_machine_mode() -> Iterator[None]:
+    """Ray's single-machine mode, in which a loopback node IP stays loopback (see the module doc)."""
+    from ray._private import ray_constants
+
+    previous = ray_constants.ENABLE_RAY_CLUSTER
+    ray_constants.ENABLE_RAY_CLUSTER = False
+    try:
+        yield
+    finally:
+        ray_constants.ENABLE_RAY_CLUSTER = previous
+
+
+def start_local_ray(num_cpus: int | None, temp_dir: str | None = None, **init_kwargs: Any) -> LocalRay:
+    """Start a fresh local Ray (``address="local"``) on 127.0.0.1 only, watched on behalf of this
+    process. ``init_kwargs`` go to ``ray.init`` (``runtime_env``, ``log_to_driver``, ...)."""
+    token = uuid.uuid4().hex
+    env = {k: v for k, v in os.environ.items() if k != OWNER_ENV}
+    watchdog = subprocess.Popen(  # in a session of its own: a kill of the driver's group spares it
+        [sys.executable, "-m", "bnash.train.ray_watchdog", token, str(os.getpid())],
+        stdin=subprocess.PIPE, env=env, start_new_session=True,
+    )
+    session = LocalRay(token, watchdog)
+    runtime_env = dict(init_kwargs.pop("runtime_env", None) or {})
+    runtime_env["env_vars"] = {**runtime_env.get("env_vars", {}), OWNER_ENV: token}
+    kwargs: dict[str, Any] = {
+        "address": "local",  # always a fresh instance, never whatever $RAY_ADDRESS or `ray start` points at
+        "num_cpus": num_cpus,
+        "include_dashboard": False,
+        "_node_ip_address": LOOPBACK,
+        "runtime_env": runtime_env,
+        **init_kwargs,
+    }
+    if temp_dir is not None:
+        kwargs["_temp_dir"] = os.path.abspath(os.path.expanduser(temp_dir))
+    outer = os.environ.get(OWNER_ENV)  # set when this process belongs to another session itself
+    os.environ[OWNER_ENV] = token  # every daemon Ray spawns now inherits it, and the workers from them
+    try:
+        with _single_machine_mode():
+            ray.init(**kwargs)
+        node_ip = ray.util.get_node_ip_address()
+        if node_ip != LOOPBACK:
+            raise RaySessionError(f"the local Ray came up on {node_ip}, not {LOOPBACK}: refusing to run on it")
+    except BaseException:
+        session.stop()
+        raise
+    finally:
+        if outer is None:
+            os.environ.pop(OWNER_ENV, None)
+        else:
+            os.environ[OWNER_ENV] = outer
+    return session
 
 
 @contextlib.contextmanager
@@ -24,22 +126,16 @@ def ray_session(cfg: RayConfig, torch_threads: int = 1) -> Iterator[None]:
     env_vars = {"OMP_NUM_THREADS": str(torch_threads), "MKL_NUM_THREADS": str(torch_threads)}
     # BNASH_* settings of this process (e.g. BNASH_DATA_DIR) hold in every worker.
     env_vars |= {k: v for k, v in os.environ.items() if k.startswith("BNASH_")}
-    kwargs: dict[str, object] = {
-        "include_dashboard": False,
-        "runtime_env": {"env_vars": env_vars},
-        "log_to_driver": True,
-    }
+    runtime_env = {"env_vars": env_vars}
     if cfg.address is not None:
-        kwargs["address"] = cfg.address
-    else:
-        # "local" always starts a fresh instance; without it ray.init() would join whatever
-        # $RAY_ADDRESS or the last `ray start` on this machine points at.
-        kwargs["address"] = "local"
-        kwargs["num_cpus"] = cfg.num_cpus
-        if cfg.temp_dir is not None:
-            kwargs["_temp_dir"] = os.path.abspath(cfg.temp_dir)
-    ray.init(**kwargs)  # type: ignore[arg-type]
+        ray.init(address=cfg.address, include_dashboard=False, runtime_env=runtime_env, log_to_driver=True)
+        try:
+            yield
+        finally:
+            ray.shutdown()
+        return
+    local = start_local_ray(cfg.num_cpus, cfg.temp_dir, runtime_env=runtime_env, log_to_driver=True)
     try:
         yield
     finally:
-        ray.shutdown()
+        local.stop()

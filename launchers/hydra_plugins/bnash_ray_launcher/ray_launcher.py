@@ -1,7 +1,8 @@
 """A Hydra launcher that runs each multirun job as a Ray task, on a local Ray or on a cluster.
 
-``hydra/launcher=bnash_ray`` starts a local Ray with ``num_cpus`` (or joins the cluster at
-``address``), ships every job's composed config to a Ray task that runs it through Hydra's own
+``hydra/launcher=bnash_ray`` starts a local Ray with ``num_cpus`` (bnash's own: on 127.0.0.1
+only, its processes ending with the driver; see ``bnash.train.ray_session``), or joins the cluster
+at ``address``, ships every job's composed config to a Ray task that runs it through Hydra's own
 ``run_job``, exactly as ``BasicLauncher`` does in-process, and hands the ``JobReturn``s back in
 sweep order. A job that raises comes back FAILED without stopping the others; Hydra's sweeper
 then re-raises the first failure once the whole batch has finished.
@@ -16,7 +17,7 @@ import copy
 import logging
 import os
 import traceback
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -183,7 +184,7 @@ class BnashRayLauncher(Launcher):
                 sweep_config.hydra.sweep.dir = sweep_dir
             sweep_configs.append(sweep_config)
 
-        started_ray = self._init_ray()
+        stop_ray = self._init_ray()
         try:
             resources = ray.cluster_resources()
             log.info(
@@ -192,23 +193,23 @@ class BnashRayLauncher(Launcher):
             )
             return self._run_all(sweep_configs)
         finally:
-            if started_ray:
-                ray.shutdown()
+            if stop_ray is not None:
+                stop_ray()
 
-    def _init_ray(self) -> bool:
-        """Start or join Ray unless it is already up; True when this launcher started it."""
+    def _init_ray(self) -> Callable[[], None] | None:
+        """Start or join Ray unless it is already up; returns how to stop what this launcher started."""
         import ray
 
         if ray.is_initialized():
-            return False
+            return None
         if self.address is not None:
             ray.init(address=self.address, log_to_driver=True)
-        else:
-            # address="local" always starts a fresh instance: without it, ray.init() would join
-            # whatever cluster $RAY_ADDRESS or the last `ray start` on this machine points at.
-            temp_dir = None if self.temp_dir is None else os.path.abspath(os.path.expanduser(self.temp_dir))
-            ray.init(address="local", num_cpus=self.num_cpus, include_dashboard=False, _temp_dir=temp_dir, log_to_driver=True)
-        return True
+            return ray.shutdown
+        # The same local Ray as every bnash command: a fresh instance (never whatever $RAY_ADDRESS
+        # or the last `ray start` points at), on 127.0.0.1 only, whose processes end with the driver.
+        from bnash.train.ray_session import start_local_ray
+
+        return start_local_ray(self.num_cpus, self.temp_dir, log_to_driver=True).stop
 
     def _run_all(self, sweep_configs: list[DictConfig]) -> list[JobReturn]:
         """Submit the jobs (at most max_concurrent in flight) and collect them as they finish."""
