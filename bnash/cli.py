@@ -11,7 +11,7 @@ import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
@@ -23,6 +23,7 @@ from bnash.config import (
     EvaluateConfig,
     ExperimentConfig,
     PipelineConfig,
+    PlayConfig,
     PlayerConfig,
     PopulationConfig,
     PPOTrainConfig,
@@ -49,7 +50,7 @@ def data_fetch(cfg: DictConfig) -> None:
     conf = _to_object(cfg)
     assert isinstance(conf, DataFetchConfig)
     try:
-        manifest = fetch_human_data(conf.data_dir, conf.source_path, tuple(conf.layouts))
+        manifest = fetch_human_data(conf.data_dir, conf.source_path, tuple(conf.layouts), trust_source=conf.trust_source)
     except HumanDataError as err:
         sys.exit(f"bnash data fetch: {err}")
     print(f"human data cache written: {manifest}")
@@ -57,15 +58,25 @@ def data_fetch(cfg: DictConfig) -> None:
 
 @hydra.main(config_path=CONF_DIR, config_name="data_replay", version_base="1.3")
 def data_replay(cfg: DictConfig) -> None:
+    from bnash.data.fetch import check_layouts
     from bnash.data.replay import replay
-    from bnash.data.trials import HumanDataError, load_trials
+    from bnash.data.trials import ALL_SPLITS, PLAY_SPLIT, HumanDataError, load_trials, read_manifest
+    from bnash.env.layouts import load_layout
 
     conf = _to_object(cfg)
     assert isinstance(conf, DataReplayConfig)
     exact = True
     try:
+        check_layouts(conf.layouts)  # every name before the first replay
+        unknown = [s for s in conf.splits if s not in ALL_SPLITS]
+        if unknown or not conf.splits:
+            raise HumanDataError(f"splits must list some of {', '.join(ALL_SPLITS)}, got {list(conf.splits)}")
         for split in conf.splits:
             for layout in conf.layouts:
+                if split == PLAY_SPLIT and PLAY_SPLIT not in read_manifest(conf.data_dir)["layouts"].get(
+                        load_layout(layout).name, {}):
+                    print(f"{layout:>22} {split:>5}: no games played yet", flush=True)  # played layouts only
+                    continue
                 report = replay(load_trials(conf.data_dir, layout, split))
                 print(report.line(), flush=True)
                 if not report.exact:
@@ -80,13 +91,14 @@ def data_replay(cfg: DictConfig) -> None:
 def _fail_fast(command: str, check: Callable[[], T]) -> T:
     """Run ``check`` before any work starts and return its result; a bad value ends the command
     with its message."""
+    from bnash.data.trials import HumanDataError
     from bnash.env.layouts import LayoutError
     from bnash.policies.artifact import PolicyArtifactError
     from bnash.train.ppo import TrainingError
 
     try:
         return check()
-    except (TrainingError, LayoutError, PolicyArtifactError, ValueError) as err:
+    except (TrainingError, LayoutError, PolicyArtifactError, HumanDataError, ValueError) as err:
         sys.exit(f"bnash {command}: {err}")
 
 
@@ -132,8 +144,13 @@ def train_partners(cfg: DictConfig) -> None:
 
     conf = _to_object(cfg)
     assert isinstance(conf, TrainPartnersConfig)
-    _fail_fast("train partners", lambda: check_config(conf.sp))
-    # The population's partner is the PPO_SP this command trains, so it is checked once it exists.
+    # Both stages before either starts; the population's partner is the PPO_SP the first stage
+    # writes, so that file itself is checked once it exists.
+    def check() -> None:
+        check_config(conf.sp)
+        check_population(conf.noop, [conf.noop.partner_policy])
+
+    _fail_fast("train partners", check)
     with ray_session(conf.sp.ray, conf.sp.torch_threads):
         train_ppo(conf.sp)
         _fail_fast("train partners", lambda: check_population(conf.noop))
@@ -167,9 +184,12 @@ def evaluate(cfg: DictConfig) -> None:
 
     conf = _to_object(cfg)
     assert isinstance(conf, EvaluateConfig)
-    _fail_fast("evaluate", lambda: check_players(
-        conf.env.layout, [player_spec(conf.agent, conf.models_root), player_spec(conf.partner, conf.models_root)],
-        conf.seeds, conf.episodes_per_seed))
+    def check() -> None:
+        conf.env.check()
+        check_players(conf.env.layout, [player_spec(conf.agent, conf.models_root),
+                                        player_spec(conf.partner, conf.models_root)], conf.seeds, conf.episodes_per_seed)
+
+    _fail_fast("evaluate", check)
     hydra_cfg = HydraConfig.get()
     in_sweep = hydra_cfg.mode is not None and hydra_cfg.mode.name == "MULTIRUN"
     job_key = sweeps.job_key(list(hydra_cfg.overrides.task)) if in_sweep else None
@@ -196,7 +216,11 @@ def experiment(cfg: DictConfig) -> None:
     # OmegaConf leaves the players inside dict-of-list nodes untyped: type them against the schema.
     conf.conditions = {c: [_player(a) for a in agents] for c, agents in conf.conditions.items()}
     conf.partners = {n: _player(p) for n, p in conf.partners.items()}
-    specs = _fail_fast("experiment", lambda: experiment_specs(conf))
+    def check() -> Any:
+        conf.env.check()
+        return experiment_specs(conf)
+
+    specs = _fail_fast("experiment", check)
     with ray_session(conf.ray) if conf.parallel else contextlib.nullcontext():
         results = experiment_command(conf, specs=specs)
     print(json.dumps(_flat_results(results)))
@@ -210,6 +234,20 @@ def _flat_results(results: dict) -> dict:
         for cond, agents in conds.items()
         for agent, v in agents.items()
     }
+
+
+@hydra.main(config_path=CONF_DIR, config_name="play", version_base="1.3")
+def play(cfg: DictConfig) -> None:
+    # Not _fail_fast: that imports the PPO trainer and with it Ray, which play does not need.
+    from bnash.play.command import check_play, play_command
+
+    conf = _to_object(cfg)
+    assert isinstance(conf, PlayConfig)
+    try:
+        settings = check_play(conf)  # an unknown agent or layout stops here, before the server starts
+    except ValueError as err:  # LayoutError, UnknownPolicyError and PolicyArtifactError among them
+        sys.exit(f"bnash play: {err}")
+    play_command(conf, settings)
 
 
 @hydra.main(config_path=CONF_DIR, config_name="pipeline", version_base="1.3")
@@ -242,6 +280,7 @@ COMMANDS: dict[tuple[str, ...], tuple[Callable[[], None], str]] = {
     ("pipeline",): (pipeline, "data, every training run, then both experiments, for one or more seeds"),
     ("train", "ppo_bc"): (train_ppo_bc, "train PPO_BC: PPO with a frozen BC partner"),
     ("train", "bc"): (train_bc, "behaviour-clone the human trials: BC (train split) and H_proxy (test split)"),
+    ("play",): (play, "play with an agent in the browser, its belief live; records the play split"),
 }
 
 

@@ -22,7 +22,8 @@ class DataFetchConfig:
 
     data_dir: str = "data"  # folder of the human-data cache (BNASH_DATA_DIR overrides in conf/)
     source_path: str | None = None  # a local overcooked_ai-1.1.0.tar.gz or folder of the pickles; None downloads
-    layouts: list[str] = field(default_factory=lambda: list(STUDY_LAYOUTS))  # layouts to convert
+    layouts: list[str] = field(default_factory=lambda: list(STUDY_LAYOUTS))  # layouts to convert (merged into the cache)
+    trust_source: bool = False  # unpickle a source whose sha256 is not the pinned one (it can run any code)
 
 
 @dataclass
@@ -42,6 +43,12 @@ class EnvConfig:
     horizon_steps: int = 400  # steps per episode, as in the 2019 study
     observation: str = "features"  # "features" (compact vector, MLP) or "grid" (lossless planes, CNN)
     shuffle_positions: bool = True  # swap the two seats with probability 0.5 per episode
+
+    def check(self, key: str = "env") -> None:
+        """Raise ValueError naming a bad value and what is allowed (the layout and the observation
+        are checked by their users)."""
+        if self.horizon_steps < 1:
+            raise ValueError(f"{key}.horizon_steps must be a positive number of steps, got {self.horizon_steps}")
 
 
 @dataclass
@@ -121,6 +128,7 @@ class PPOTrainConfig:
     export_path: str | None = None  # copy the final policy file here (e.g. the shipped models)
     init_from: str | None = None  # start the learner from this policy file's weights
     resume: bool = False  # continue from run_dir's last checkpoint
+    overwrite: bool = False  # replace run_dir's checkpoint and an existing export_path
     checkpoint_every_iterations: int = 5  # save a checkpoint this often
     eval_episodes: int = 20  # 400-step episodes with the training partner after training
     torch_threads: int = 1  # torch threads per process (2 cores are shared by everything)
@@ -147,6 +155,7 @@ class TrainPartnersConfig:
 
     seed: int = 0  # seed of both stages
     models_dir: str = "bnash/models/cramped_room"  # where both stages export their policies
+    overwrite: bool = False  # replace existing policies and checkpoints of both stages
     sp: PPOTrainConfig = field(default_factory=PPOTrainConfig)
     noop: PopulationConfig = field(default_factory=PopulationConfig)
 

@@ -2,14 +2,17 @@
 
 Stages, in order, for each seed s:
 
-1. the human data (once): ``bnash data fetch`` unless the cache exists;
+1. the human data (once): ``bnash data fetch`` unless the cache holds the layout;
 2. PPO_SP (self-play)                      -> ``ppo_sp_s<s>.pt``
 3. the PPO_noop^p population with it       -> ``ppo_noop<p>_s<s>.pt``
 4. BC and H_proxy                          -> ``bc_s<s>.pt``, ``h_proxy_s<s>.pt``
 5. PPO_BC with that BC                     -> ``ppo_bc_s<s>.pt``
 
 then both experiments over the same seeds, so that episode seed s plays the models of training
-seed s. A stage whose files exist is skipped unless ``overwrite``. Ray must be initialised.
+seed s. A stage whose files exist is skipped unless ``overwrite``; a stage cut short (its
+checkpoints are in ``run_root``) resumes. Every stage's config is checked before the first stage
+starts (:func:`check_pipeline`): what an earlier stage has yet to write is checked once it exists.
+Ray must be initialised to run it.
 """
 
 from __future__ import annotations
@@ -19,16 +22,22 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from bnash.config import PartnerConfig, PipelineConfig
-from bnash.data.fetch import fetch_human_data
-from bnash.data.trials import cache_dir
+from bnash.config import BCTrainConfig, PipelineConfig, PPOTrainConfig
+from bnash.data.fetch import check_layouts, fetch_human_data
+from bnash.data.trials import HumanDataError, available_layouts, cache_dir
 from bnash.env.layouts import load_layout
-from bnash.train.population import member_name, train_population
-from bnash.train.ppo import check_config, train_ppo
+from bnash.train.population import check_population, member_config, member_name, train_population
+from bnash.train.ppo import PROGRESS_FILE, TrainingError, check_config, train_ppo
+
+STAGES = ("sp", "noop", "bc", "ppo_bc")
 
 
 def _on_layout(env: Any, layout: str) -> Any:
     return dataclasses.replace(env, layout=layout)
+
+
+def _resumable(cfg: PPOTrainConfig) -> bool:
+    return (Path(cfg.run_dir) / PROGRESS_FILE).is_file()
 
 
 def stage_configs(cfg: PipelineConfig, seed: int) -> dict[str, Any]:
@@ -38,17 +47,23 @@ def stage_configs(cfg: PipelineConfig, seed: int) -> dict[str, Any]:
     runs = Path(cfg.run_root) / layout / f"seed{seed}"
     sp_path = models / f"ppo_sp_s{seed}.pt"
     sp = dataclasses.replace(cfg.sp, seed=seed, env=_on_layout(cfg.sp.env, layout), run_dir=str(runs / "ppo_sp"),
-                             export_path=str(sp_path), resume=False)
+                             export_path=str(sp_path), resume=False, overwrite=cfg.overwrite)
     noop = dataclasses.replace(cfg.noop, seed=seed, env=_on_layout(cfg.noop.env, layout), partner_policy=str(sp_path),
-                               run_dir=str(runs / "ppo_noop"), export_dir=str(models), resume=False)
+                               run_dir=str(runs / "ppo_noop"), export_dir=str(models), resume=False,
+                               overwrite=cfg.overwrite)
     bc = dataclasses.replace(cfg.bc, seed=seed, layout=layout, data_dir=cfg.data.data_dir, export_dir=str(models),
-                             run_dir=str(runs / "bc"))
+                             run_dir=str(runs / "bc"), overwrite=cfg.overwrite)
     ppo_bc = dataclasses.replace(
         cfg.ppo_bc, seed=seed, name="ppo_bc", kind="ppo_bc", env=_on_layout(cfg.ppo_bc.env, layout),
-        partner=PartnerConfig(kind="fixed", policy=str(models / f"bc_s{seed}.pt"), noop_prob=0.0),
+        partner=dataclasses.replace(cfg.ppo_bc.partner, kind="fixed", policy=str(models / f"bc_s{seed}.pt"), noop_prob=0.0),
         init_from=str(sp_path), run_dir=str(runs / "ppo_bc"), export_path=str(models / f"ppo_bc_s{seed}.pt"),
-        resume=False,
+        resume=False, overwrite=cfg.overwrite,
     )
+    # A stage cut short continues from its checkpoints rather than starting over (and is refused
+    # without overwrite=true if it cannot).
+    if not cfg.overwrite:
+        sp.resume, ppo_bc.resume = _resumable(sp), _resumable(ppo_bc)
+        noop.resume = all(_resumable(member_config(noop, p)) for p in noop.noop_probs)
     outputs = {
         "sp": [sp_path],
         "noop": [models / f"{member_name(p)}_s{seed}.pt" for p in noop.noop_probs],
@@ -58,15 +73,95 @@ def stage_configs(cfg: PipelineConfig, seed: int) -> dict[str, Any]:
     return {"sp": sp, "noop": noop, "bc": bc, "ppo_bc": ppo_bc, "outputs": outputs}
 
 
+def stages_to_run(cfg: PipelineConfig, stages: dict[str, Any]) -> list[str]:
+    """The stages of one seed that run: those with a missing output file, or all with ``overwrite``."""
+    return [s for s in STAGES if cfg.overwrite or not all(f.is_file() for f in stages["outputs"][s])]
+
+
+def _check_bc(cfg: BCTrainConfig, data_fetched_later: bool) -> None:
+    from bnash.train.bc import check_config as check_bc
+
+    try:
+        check_bc(cfg)
+    except HumanDataError:
+        # Its settings passed (the data is loaded last); the data itself is checked once fetched.
+        if not data_fetched_later:
+            raise
+
+
+def _check_stage(stage: str, cfg: Any, pending: set[str], data_fetched_later: bool) -> None:
+    if stage == "noop":
+        check_population(cfg, pending)
+    elif stage == "bc":
+        _check_bc(cfg, data_fetched_later)
+    else:
+        check_config(cfg, pending)
+
+
+def _check_experiment(cfg: PipelineConfig) -> None:
+    """What the experiment's settings say, without the models the training stages have yet to write."""
+    from bnash.bayes_nash.agent import BayesNashSettings
+    from bnash.evaluate.experiment import check_players, player_spec
+
+    exp = cfg.experiment
+    exp.env.check("experiment.env")
+    check_players(load_layout(cfg.layout).name, [], list(cfg.seeds), exp.episodes_per_seed)
+    if not exp.partners or not exp.conditions:
+        raise ValueError("experiment needs at least one partner and one condition")
+    unknown = set(exp.bayes_nash) - {f.name for f in dataclasses.fields(BayesNashSettings)}
+    if unknown:
+        raise ValueError(f"experiment.bayes_nash has unknown settings {sorted(unknown)}")
+    for player in [*exp.partners.values(), *(a for agents in exp.conditions.values() for a in agents)]:
+        spec = player_spec(player, cfg.models_root)
+        if spec.bayes_nash is not None:
+            dataclasses.replace(spec.bayes_nash, **exp.bayes_nash).check()
+
+
 def check_pipeline(cfg: PipelineConfig) -> None:
-    """What can be checked before any work: the layout, the seeds, the first training stage."""
-    load_layout(cfg.layout)
+    """Check every stage before any work: the layout, the seeds, the data, each training stage that
+    will run (a partner or starting point that an earlier stage writes is checked once it exists),
+    and the experiment's settings.
+
+    Raises:
+        TrainingError, ValueError, LayoutError, HumanDataError: naming the stage, the value and what
+            is allowed.
+    """
+    load_layout(cfg.layout)  # LayoutError lists the known layouts
     if not cfg.seeds:
         raise ValueError("seeds is empty: give at least one training seed")
     if len(set(cfg.seeds)) != len(cfg.seeds):
         raise ValueError(f"seeds repeats a seed: {cfg.seeds}")
+    fetch_later = _needs_data(cfg)
+    if fetch_later:
+        check_layouts(_data_layouts(cfg))
     for seed in cfg.seeds:
-        check_config(stage_configs(cfg, seed)["sp"])
+        stages = stage_configs(cfg, seed)
+        run = stages_to_run(cfg, stages)
+        pending = {str(f) for s in run for f in stages["outputs"][s]}
+        for stage in run:
+            try:
+                _check_stage(stage, stages[stage], pending, fetch_later)
+            except (TrainingError, ValueError, HumanDataError) as err:
+                raise type(err)(f"seed {seed}, stage {stage}: {err}") from err
+    try:
+        _check_experiment(cfg)
+    except ValueError as err:
+        raise ValueError(f"stage experiment: {err}") from err
+
+
+def _data_layouts(cfg: PipelineConfig) -> tuple[str, ...]:
+    layout = load_layout(cfg.layout).name
+    names = [load_layout(n).name for n in cfg.data.layouts]
+    return tuple(names if layout in names else [*names, layout])
+
+
+def _needs_data(cfg: PipelineConfig) -> bool:
+    if not (cache_dir(cfg.data.data_dir) / "manifest.json").is_file():
+        return True
+    try:
+        return load_layout(cfg.layout).name not in available_layouts(cfg.data.data_dir)
+    except HumanDataError:
+        return True
 
 
 def run_pipeline(cfg: PipelineConfig, log: Any = print) -> dict[str, Any]:
@@ -75,20 +170,23 @@ def run_pipeline(cfg: PipelineConfig, log: Any = print) -> dict[str, Any]:
     from bnash.train.bc import train_human_models
 
     check_pipeline(cfg)
-    if not (cache_dir(cfg.data.data_dir) / "manifest.json").is_file():
+    if _needs_data(cfg):
         log(f"[pipeline] fetching the human data into {cfg.data.data_dir}")
-        fetch_human_data(cfg.data.data_dir, cfg.data.source_path, progress=log)
+        fetch_human_data(cfg.data.data_dir, cfg.data.source_path, _data_layouts(cfg), progress=log,
+                         trust_source=cfg.data.trust_source)
     runners: dict[str, Callable[[Any], Any]] = {
         "sp": train_ppo, "noop": train_population, "bc": train_human_models, "ppo_bc": train_ppo,
     }
     for seed in cfg.seeds:
         stages = stage_configs(cfg, seed)
-        for stage in ("sp", "noop", "bc", "ppo_bc"):
-            files = stages["outputs"][stage]
-            if not cfg.overwrite and all(f.is_file() for f in files):
-                log(f"[pipeline] seed {seed}: {stage} exists ({', '.join(f.name for f in files)}), skipped")
+        run = stages_to_run(cfg, stages)
+        for stage in STAGES:
+            if stage not in run:
+                log(f"[pipeline] seed {seed}: {stage} exists ({', '.join(f.name for f in stages['outputs'][stage])}),"
+                    " skipped")
                 continue
-            log(f"[pipeline] seed {seed}: training {stage}")
+            resuming = isinstance(stages[stage], PPOTrainConfig) and stages[stage].resume
+            log(f"[pipeline] seed {seed}: {'resuming' if resuming else 'training'} {stage}")
             runners[stage](stages[stage])
     # The experiment resolves the shipped names in this pipeline's models folder, seed by seed.
     experiment = dataclasses.replace(cfg.experiment, seeds=list(cfg.seeds), models_root=cfg.models_root,

@@ -11,7 +11,9 @@ defaults:
 
 seed: 0
 models_dir: bnash/models/${sp.env.layout}
+overwrite: false             # true: replace the policies in models_dir and the checkpoints of both stages
 sp:
+  overwrite: ${overwrite}
   name: ppo_sp
   kind: ppo_sp
   seed: ${seed}
@@ -19,6 +21,7 @@ sp:
   export_path: ${models_dir}/ppo_sp_s${seed}.pt
 noop:
   seed: ${seed}
+  overwrite: ${overwrite}
   partner_policy: ${sp.export_path}
   run_dir: runs/ppo_noop/${noop.env.layout}/seed${seed}
   export_dir: ${models_dir}

@@ -7,25 +7,38 @@ one layout into bnash's packed states and action indices; :func:`save_trials` an
 manifest, one file per layout and split:
 
 ``<data_dir>/human_trials/v1/manifest.json`` and ``<data_dir>/human_trials/v1/<layout>/<split>.npz``
+
+Saving merges: the layouts written replace their own entries, the others in the manifest stay. Files
+are written whole (to a temporary name, then renamed) and the manifest is updated under a file lock.
+
+Besides the 2019 ``train`` and ``test`` splits, the cache holds a ``play`` split: the games people
+played with an agent in ``bnash play`` (one person per game, in seat ``human_seat``). Its games'
+metadata (the agent's spec, the tick length, the person's seat, ...) sit beside it in
+``<layout>/play_games.json``, one entry per game id (:func:`load_play_games`).
 """
 
 from __future__ import annotations
 
 import ast
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from filelock import FileLock
 
 from bnash.env import constants as C
-from bnash.env.layouts import HUMAN_DATA_NAMES, STUDY_LAYOUTS, Layout, load_layout
+from bnash.env.layouts import HUMAN_DATA_NAMES, STUDY_LAYOUTS, Layout, LayoutError, load_layout
 from bnash.env.state import BatchState, StateSpec, state_from_dict
 
 CACHE_FORMAT = "bnash-human-trials"
 CACHE_VERSION = 1
-SPLITS = ("train", "test")
+SPLITS = ("train", "test")  # the 2019 study's splits, fetched by `bnash data fetch`
+PLAY_SPLIT = "play"  # games recorded by `bnash play`: one person with an agent
+ALL_SPLITS = (*SPLITS, PLAY_SPLIT)
+BOTH_SEATS = -1  # human_seats() of a row whose two players were both people (the 2019 trials)
 
 _DIRECTION_TO_ACTION = {delta: i for i, delta in enumerate(C.DIRECTION_DELTAS)} | {(0, 0): C.STAY}
 
@@ -40,7 +53,7 @@ class Trials:
 
     Attributes:
         layout: the kitchen.
-        split: ``"train"`` or ``"test"``.
+        split: ``"train"``, ``"test"`` or ``"play"``.
         state, next_state: ``(N, S)`` int32 packed states before and after each joint step.
         joint_action: ``(N, 2)`` int8 action index of player 0 and player 1.
         team_reward: ``(N,)`` int32 logged sparse team reward of the step (20 per soup).
@@ -173,32 +186,45 @@ def cache_dir(data_dir: str | Path) -> Path:
     return Path(data_dir) / "human_trials" / f"v{CACHE_VERSION}"
 
 
+def _write_whole(path: Path, write: Any) -> None:
+    """Write a file through ``write(file)`` under a temporary name, then rename it into place."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with tmp.open("wb") as f:
+        write(f)
+    os.replace(tmp, path)
+
+
 def save_trials(data_dir: str | Path, trials: list[Trials], source: dict[str, Any]) -> Path:
-    """Write the cache for ``trials`` and its manifest; returns the manifest path."""
+    """Write the cache for ``trials`` and merge them into the manifest; returns the manifest path.
+
+    Layouts and splits already in the cache and not in ``trials`` keep their entries.
+    """
     root = cache_dir(data_dir)
+    root.mkdir(parents=True, exist_ok=True)
     layouts: dict[str, dict[str, Any]] = {}
     for t in trials:
         path = root / t.layout.name / f"{t.split}.npz"
         path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(
-            path,
-            state=t.state,
-            next_state=t.next_state,
-            joint_action=t.joint_action,
-            team_reward=t.team_reward,
-            game=t.game,
-            worker=t.worker,
-            step=t.step,
-        )
+        arrays = {"state": t.state, "next_state": t.next_state, "joint_action": t.joint_action,
+                  "team_reward": t.team_reward, "game": t.game, "worker": t.worker, "step": t.step}
+        _write_whole(path, lambda f, a=arrays: np.savez_compressed(f, **a))
         layouts.setdefault(t.layout.name, {})[t.split] = {
             "file": str(path.relative_to(root)),
             "transitions": t.num_transitions,
             "games": t.num_games,
             "state_size": StateSpec.of(t.layout).size,
+            "source": source,
         }
-    manifest = {"format": CACHE_FORMAT, "version": CACHE_VERSION, "source": source, "layouts": layouts}
     manifest_path = root / "manifest.json"
-    manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True))
+    with FileLock(str(root / ".manifest.lock"), timeout=120):
+        try:
+            kept = read_manifest(data_dir)["layouts"] if manifest_path.is_file() else {}
+        except HumanDataError:  # a corrupt or older manifest: what it listed cannot be trusted
+            kept = {}
+        for name, splits in layouts.items():
+            kept[name] = {**kept.get(name, {}), **splits}
+        manifest = {"format": CACHE_FORMAT, "version": CACHE_VERSION, "source": source, "layouts": kept}
+        _write_whole(manifest_path, lambda f: f.write(json.dumps(manifest, indent=2, sort_keys=True).encode()))
     return manifest_path
 
 
@@ -229,10 +255,13 @@ def load_trials(data_dir: str | Path, layout_name: str, split: str) -> Trials:
         HumanDataError: the cache is missing (says how to fetch it), the layout or split has no
             data (lists those that do), or a file is corrupt.
     """
-    if split not in SPLITS:
-        raise HumanDataError(f"unknown split {split!r}; splits: {', '.join(SPLITS)}")
+    if split not in ALL_SPLITS:
+        raise HumanDataError(f"unknown split {split!r}; splits: {', '.join(ALL_SPLITS)}")
+    try:
+        layout = load_layout(layout_name)
+    except LayoutError as err:
+        raise HumanDataError(f"{err}; layouts with human data: {', '.join(STUDY_LAYOUTS)}") from err
     manifest = read_manifest(data_dir)
-    layout = load_layout(layout_name)
     entry = manifest["layouts"].get(layout.name, {}).get(split)
     if entry is None:
         raise HumanDataError(
@@ -242,8 +271,45 @@ def load_trials(data_dir: str | Path, layout_name: str, split: str) -> Trials:
     try:
         with np.load(path, allow_pickle=False) as f:
             arrays = {k: f[k] for k in ("state", "next_state", "joint_action", "team_reward", "game", "worker", "step")}
-    except (OSError, ValueError, KeyError) as err:
-        raise HumanDataError(f"corrupt human-data file {path}: {err}; run `bnash data fetch` again") from err
+    except Exception as err:  # a damaged zip raises BadZipFile, zlib.error, EOFError, ValueError, ...
+        raise HumanDataError(f"corrupt human-data file {path} ({type(err).__name__}: {err}); run"
+                             f" `bnash data fetch data_dir={data_dir} layouts=[{layout.name}]` again") from err
     if arrays["state"].shape != (entry["transitions"], StateSpec.of(layout).size):
         raise HumanDataError(f"{path} holds {arrays['state'].shape} states, the manifest says {entry['transitions']}")
     return Trials(layout=layout, split=split, **arrays)
+
+
+# --- the play split's games ---
+
+
+def play_games_path(data_dir: str | Path, layout_name: str) -> Path:
+    """Where the play split's per-game metadata lives: ``<cache>/<layout>/play_games.json``."""
+    return cache_dir(data_dir) / load_layout(layout_name).name / "play_games.json"
+
+
+def load_play_games(data_dir: str | Path, layout_name: str) -> list[dict[str, Any]]:
+    """The play split's games of one layout, entry ``g`` for game id ``g``: ``agent`` (its spec),
+    ``tick_ms``, ``human_seat``, ``participant``, ``steps``, ``score``, ``ended``, ...; empty if none."""
+    path = play_games_path(data_dir, layout_name)
+    if not path.is_file():
+        return []
+    try:
+        games = json.loads(path.read_text())["games"]
+    except (json.JSONDecodeError, KeyError, TypeError) as err:
+        raise HumanDataError(f"corrupt play-game list {path}: {err}") from err
+    return list(games)
+
+
+def human_seats(data_dir: str | Path, trials: Trials) -> np.ndarray:
+    """``(N,)`` int8 the seat a person played in each row of ``trials``: ``BOTH_SEATS`` in the 2019
+    splits, and in the play split each game's ``human_seat`` (the other seat was the agent)."""
+    seats = np.full(trials.num_transitions, BOTH_SEATS, dtype=np.int8)
+    if trials.split != PLAY_SPLIT:
+        return seats
+    games = load_play_games(data_dir, trials.layout.name)
+    for g in np.unique(trials.game):
+        if g >= len(games):
+            raise HumanDataError(f"play game {g} of layout {trials.layout.name!r} is missing from"
+                                 f" {play_games_path(data_dir, trials.layout.name)}")
+        seats[trials.game == g] = int(games[g]["human_seat"])
+    return seats

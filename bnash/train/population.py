@@ -10,6 +10,7 @@ child run per member.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any
 
@@ -39,8 +40,9 @@ def member_config(cfg: PopulationConfig, noop_prob: float) -> PPOTrainConfig:
     return PPOTrainConfig(**shared)
 
 
-def check_population(cfg: PopulationConfig) -> list[PPOTrainConfig]:
-    """Every member's config, checked before Ray starts."""
+def check_population(cfg: PopulationConfig, pending: Collection[str] = ()) -> list[PPOTrainConfig]:
+    """Every member's config, checked before Ray starts. ``pending``: policy files an earlier stage
+    writes (PPO_SP in ``bnash train partners``), checked once they exist."""
     if not cfg.noop_probs:
         raise TrainingError("noop_probs is empty: give at least one noop rate in [0, 1]")
     for p in cfg.noop_probs:
@@ -52,7 +54,7 @@ def check_population(cfg: PopulationConfig) -> list[PPOTrainConfig]:
         raise TrainingError(f"cpus_per_member must be positive, got {cfg.cpus_per_member}")
     members = [member_config(cfg, p) for p in cfg.noop_probs]
     for member in members:
-        check_config(member)
+        check_config(member, pending)
     return members
 
 

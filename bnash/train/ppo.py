@@ -7,16 +7,27 @@ iteration to MLflow, checkpoints, and exports the trained network as a Ray-free 
 Self-play maps both agents to one shared module. With a partner, ``agent_0`` is the learner and
 ``agent_1`` the frozen partner (an inference-only module, not in ``policies_to_train``); seats are
 shuffled per episode, so the learner plays both start positions.
+
+Checkpoints and resume. Restoring an RLlib checkpoint unpickles its files, and a pickle can run any
+code, so every checkpoint's files are hashed when it is written: the hashes go into
+``progress.json`` and their digest into the MLflow run (tag ``bnash.checkpoint_sha256``), and
+``resume=true`` restores only a checkpoint whose files match both. The per-iteration metrics reach
+MLflow with each checkpoint, from the history that checkpoint holds, so a resumed run logs every
+step exactly once. Nothing is overwritten without ``overwrite=true``: neither a checkpoint in
+``run_dir`` nor an existing ``export_path``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import hashlib
 import json
 import math
 import os
 import shutil
 import time
+from collections.abc import Collection
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -41,6 +52,9 @@ from bnash.train.multiagent_env import OvercookedMultiAgentEnv, set_shaping_fact
 
 LEARNER, PARTNER, SHARED = "learner", "partner", "shared"
 PROGRESS_FILE = "progress.json"
+CHECKPOINT_DIR = "checkpoint"  # the last committed checkpoint ...
+_CHECKPOINT_NEW, _CHECKPOINT_OLD = "checkpoint.tmp", "checkpoint.old"  # ... and the two sides of a swap
+CHECKPOINT_TAG = "bnash.checkpoint_sha256"  # MLflow tag: the digests of the newest two checkpoints
 
 
 class TrainingError(RuntimeError):
@@ -267,9 +281,36 @@ def learning_curve_png(history: list[dict[str, float]], path: Path, title: str) 
     return path
 
 
-def check_config(cfg: PPOTrainConfig) -> None:
-    """Fail fast, before Ray starts, on a bad value; the message names it and what is allowed."""
+def _without_pending(cfg: PPOTrainConfig, pending: Collection[str]) -> PPOTrainConfig:
+    """``cfg`` less its references to policy files that an earlier stage has yet to write."""
+    later = {os.path.abspath(p) for p in pending}
+    partner, init_from = cfg.partner, cfg.init_from
+    if partner.policy is not None and os.path.abspath(partner.policy) in later:
+        if not 0.0 <= partner.noop_prob <= 1.0:
+            raise TrainingError(f"partner.noop_prob must be in [0, 1], got {partner.noop_prob}")
+        partner = dataclasses.replace(partner, policy=None, noop_prob=1.0)
+    if init_from is not None and os.path.abspath(init_from) in later:
+        init_from = None
+    return dataclasses.replace(cfg, partner=partner, init_from=init_from)
+
+
+def check_config(cfg: PPOTrainConfig, pending: Collection[str] = ()) -> None:
+    """Fail fast, before Ray starts, on a bad value; the message names it and what is allowed.
+
+    ``pending``: policy files that an earlier stage of the same command writes; a partner or a
+    starting point among them is checked when that stage has run.
+    """
+    if pending:
+        cfg = _without_pending(cfg, pending)
     load_layout(cfg.env.layout)  # raises LayoutError listing the known layouts
+    try:
+        cfg.env.check()
+    except ValueError as err:
+        raise TrainingError(str(err)) from err
+    if cfg.checkpoint_every_iterations < 1:
+        raise TrainingError(f"checkpoint_every_iterations must be at least 1, got {cfg.checkpoint_every_iterations}")
+    if cfg.eval_episodes < 1:
+        raise TrainingError(f"eval_episodes must be at least 1, got {cfg.eval_episodes}")
     for name in ("total_env_steps", "train_batch_size", "minibatch_size", "num_epochs", "num_envs_per_env_runner"):
         value = getattr(cfg.train, name)
         if value <= 0:
@@ -305,8 +346,94 @@ def check_config(cfg: PPOTrainConfig) -> None:
                 f" network {saved.get('net_spec')}, this run asks for {load_layout(cfg.env.layout).name!r}"
                 f" with {net_spec(cfg).to_dict()}"
             )
-        if not (Path(cfg.run_dir) / "checkpoint").is_dir():
-            raise TrainingError(f"resume=true but the checkpoint folder {Path(cfg.run_dir) / 'checkpoint'} is missing")
+        verified_checkpoint(cfg)
+    else:
+        _check_fresh_start(cfg)
+    if cfg.export_path and Path(cfg.export_path).exists() and not cfg.overwrite:
+        raise TrainingError(f"export_path {cfg.export_path} exists: overwrite=true replaces it, or give another export_path")
+
+
+def _check_fresh_start(cfg: PPOTrainConfig) -> None:
+    run_dir = Path(cfg.run_dir)
+    found = [run_dir / n for n in (CHECKPOINT_DIR, _CHECKPOINT_OLD, PROGRESS_FILE) if (run_dir / n).exists()]
+    if found and not cfg.overwrite:
+        raise TrainingError(
+            f"run_dir {run_dir} already holds a training run ({found[0]}): resume=true continues it,"
+            " overwrite=true deletes it and starts over, or give another run_dir"
+        )
+
+
+# --- checkpoint hashes ---
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def checkpoint_hashes(folder: Path) -> dict[str, str]:
+    """``{relative path: sha256}`` of every file in a checkpoint folder."""
+    return {str(p.relative_to(folder)): _sha256(p) for p in sorted(folder.rglob("*")) if p.is_file() or p.is_symlink()}
+
+
+def checkpoint_digest(hashes: dict[str, str]) -> str:
+    """One sha256 over a checkpoint's file hashes (what the MLflow run records)."""
+    return hashlib.sha256(json.dumps(sorted(hashes.items())).encode()).hexdigest()
+
+
+def _first_difference(expected: dict[str, str], actual: dict[str, str]) -> str:
+    for name in sorted(set(expected) | set(actual)):
+        if name not in actual:
+            return f"{name} is missing"
+        if name not in expected:
+            return f"{name} was not part of it"
+        if expected[name] != actual[name]:
+            return f"{name} has sha256 {actual[name][:16]}..., not the {expected[name][:16]}... recorded"
+    return "it differs"
+
+
+def verified_checkpoint(cfg: PPOTrainConfig) -> Path:
+    """The checkpoint folder of ``run_dir`` whose files match the hashes recorded when it was written.
+
+    The hashes are in ``progress.json``; their digest must also be one the run's MLflow record
+    vouches for, so a checkpoint and a progress file swapped in together are refused too.
+
+    Raises:
+        TrainingError: naming the file that differs, or what is missing, and why bnash refuses.
+    """
+    run_dir = Path(cfg.run_dir)
+    progress = run_dir / PROGRESS_FILE
+    saved = json.loads(progress.read_text())
+    record = saved.get("checkpoint")
+    why = "restoring a checkpoint unpickles its files, and a pickle can run any code"
+    if not isinstance(record, dict) or not isinstance(record.get("files"), dict):
+        raise TrainingError(f"{progress} records no hashes of its checkpoint (an older bnash wrote it): {why}, so"
+                            " bnash restores only checkpoints it hashed; overwrite=true starts over")
+    hashes: dict[str, str] = record["files"]
+    digest = checkpoint_digest(hashes)
+    run_id = saved.get("mlflow_run_id")
+    try:
+        tracking.configure(cfg.tracking.root)
+        vouched = tracking.get_run(run_id).data.tags.get(CHECKPOINT_TAG, "").split()
+    except Exception as err:  # MLflow raises its own types for an unknown run
+        raise TrainingError(f"the MLflow run {run_id} of {progress} is not in the tracking store {cfg.tracking.root}"
+                            f" ({type(err).__name__}), which holds the checkpoint's hash: {why}, so bnash refuses to"
+                            " restore it; resume with the tracking.root the run used") from err
+    if digest != record.get("sha256") or digest not in vouched:
+        raise TrainingError(f"the checkpoint hashes in {progress} are not the ones MLflow run {run_id} recorded when"
+                            f" the checkpoint was written: {why}, so bnash refuses to restore it")
+    for folder in (run_dir / CHECKPOINT_DIR, run_dir / _CHECKPOINT_OLD):  # the old one if a swap was cut short
+        if folder.is_dir() and checkpoint_hashes(folder) == hashes:
+            return folder
+    live = run_dir / CHECKPOINT_DIR
+    if not live.is_dir():
+        raise TrainingError(f"resume=true but the checkpoint folder {live} is missing")
+    raise TrainingError(f"checkpoint {live} is not the one bnash wrote: {_first_difference(hashes, checkpoint_hashes(live))}."
+                        f" It was changed or damaged after it was written; {why}, so bnash refuses to restore it."
+                        " overwrite=true starts over")
 
 
 def train_ppo(cfg: PPOTrainConfig, parent_run_id: str | None = None, log: Any = print) -> dict[str, Any]:
@@ -318,18 +445,26 @@ def train_ppo(cfg: PPOTrainConfig, parent_run_id: str | None = None, log: Any = 
     torch.manual_seed(cfg.seed)
     run_dir = Path(cfg.run_dir)
     progress_path = run_dir / PROGRESS_FILE
+    restore_from = verified_checkpoint(cfg) if cfg.resume else None
     saved: dict[str, Any] = json.loads(progress_path.read_text()) if cfg.resume else {}
-    if not cfg.resume and run_dir.exists():
-        shutil.rmtree(run_dir / "checkpoint", ignore_errors=True)
+    if not cfg.resume:  # what is left of an earlier run; check_config refused this without overwrite=true
+        for name in (CHECKPOINT_DIR, _CHECKPOINT_OLD, _CHECKPOINT_NEW):
+            shutil.rmtree(run_dir / name, ignore_errors=True)
+        progress_path.unlink(missing_ok=True)
     run_dir.mkdir(parents=True, exist_ok=True)
     module_id = SHARED if cfg.partner.kind == "self_play" else LEARNER
     algo = build_rllib_config(cfg, cfg.partner.policy).build_algo()
     history: list[dict[str, float]] = saved.get("history", [])
     env_steps = int(saved.get("env_steps", 0))
     iteration = int(saved.get("iteration", 0))
-    if cfg.resume:
-        algo.restore_from_path(str((run_dir / "checkpoint").resolve()))
-        log(f"[{cfg.name}] resumed from {run_dir / 'checkpoint'} at iteration {iteration}, {env_steps:,} env steps")
+    committed = str(saved.get("checkpoint", {}).get("sha256", ""))
+    if restore_from is not None:
+        try:
+            algo.restore_from_path(str(restore_from.resolve()))
+        except Exception as err:  # RLlib raises many types on a checkpoint it cannot read
+            algo.stop()
+            raise TrainingError(f"cannot restore the checkpoint {restore_from}: {type(err).__name__}: {err}") from err
+        log(f"[{cfg.name}] resumed from {restore_from} at iteration {iteration}, {env_steps:,} env steps")
     elif cfg.init_from:
         _init_learner_from(algo, cfg, cfg.init_from)
     params = {"config": asdict(cfg), "git_commit": tracking.git_commit()}
@@ -343,6 +478,8 @@ def train_ppo(cfg: PPOTrainConfig, parent_run_id: str | None = None, log: Any = 
             parent_run_id=parent_run_id,
             resume_run_id=saved.get("mlflow_run_id"),
         ) as run_id:
+            # Steps the checkpoint holds but MLflow lacks (the run was killed just after a checkpoint).
+            logged = _log_history(run_id, history, tracking.last_step(run_id, "train/env_steps"))
             start, start_steps = time.time(), env_steps
             while env_steps < cfg.train.total_env_steps:
                 factor = shaping_factor(cfg, env_steps)
@@ -359,7 +496,6 @@ def train_ppo(cfg: PPOTrainConfig, parent_run_id: str | None = None, log: Any = 
                 metrics["train/shaping_factor"] = factor
                 metrics["train/env_steps_per_s"] = steps_this_iter / max(dt, 1e-9)
                 metrics["train/env_steps"] = float(env_steps)
-                tracking.log_metrics(run_id, metrics, step=env_steps)
                 elapsed = float(saved.get("elapsed_s", 0.0)) + time.time() - start
                 history.append({"env_steps": float(env_steps), "elapsed_s": elapsed, **metrics})
                 rate = (env_steps - start_steps) / max(time.time() - start, 1e-9)
@@ -370,7 +506,8 @@ def train_ppo(cfg: PPOTrainConfig, parent_run_id: str | None = None, log: Any = 
                     f" | shaping {factor:.2f} | {metrics['train/env_steps_per_s']:5.0f} steps/s | ETA {_format_eta(eta)}"
                 )
                 if iteration % cfg.checkpoint_every_iterations == 0 or env_steps >= cfg.train.total_env_steps:
-                    _checkpoint(algo, cfg, run_dir, iteration, env_steps, history, run_id, elapsed)
+                    committed = _checkpoint(algo, cfg, run_dir, iteration, env_steps, history, run_id, elapsed, committed)
+                    logged = _log_history(run_id, history, logged)
             policy = export_policy(algo, cfg, run_dir / "policy.pt", env_steps, cfg.name)
             partner = partner_policy(cfg) or policy
             episodes = play_episodes(
@@ -401,13 +538,34 @@ def train_ppo(cfg: PPOTrainConfig, parent_run_id: str | None = None, log: Any = 
         algo.stop()
 
 
+def _log_history(run_id: str, history: list[dict[str, float]], after_step: int) -> int:
+    """Log the iterations of ``history`` past ``after_step`` to MLflow; returns the last step logged."""
+    for entry in history:
+        step = int(entry["env_steps"])
+        if step > after_step:
+            tracking.log_metrics(run_id, {k: v for k, v in entry.items() if "/" in k}, step=step)
+            after_step = step
+    return after_step
+
+
 def _checkpoint(algo: Any, cfg: PPOTrainConfig, run_dir: Path, iteration: int, env_steps: int,
-                history: list[dict[str, float]], run_id: str, elapsed_s: float) -> None:
-    tmp = run_dir / "checkpoint.tmp"
-    shutil.rmtree(tmp, ignore_errors=True)
-    algo.save_to_path(str(tmp.resolve()))
-    shutil.rmtree(run_dir / "checkpoint", ignore_errors=True)
-    tmp.rename(run_dir / "checkpoint")  # the previous checkpoint is replaced only once the new one is whole
+                history: list[dict[str, float]], run_id: str, elapsed_s: float, committed: str) -> str:
+    """Write a checkpoint, hash it, and make it the committed one; returns its digest.
+
+    ``committed`` is the digest of the checkpoint it replaces. At every point a SIGKILL may strike,
+    ``progress.json`` names a whole checkpoint, ``checkpoint/`` or ``checkpoint.old/``, whose digest
+    the MLflow run vouches for.
+    """
+    new, live, old = run_dir / _CHECKPOINT_NEW, run_dir / CHECKPOINT_DIR, run_dir / _CHECKPOINT_OLD
+    shutil.rmtree(new, ignore_errors=True)
+    algo.save_to_path(str(new.resolve()))
+    hashes = checkpoint_hashes(new)
+    digest = checkpoint_digest(hashes)
+    tracking.set_tag(run_id, CHECKPOINT_TAG, f"{digest} {committed}".strip())  # before progress.json names it
+    shutil.rmtree(old, ignore_errors=True)
+    if live.exists():
+        live.rename(old)
+    new.rename(live)
     progress = {
         "iteration": iteration,
         "env_steps": env_steps,
@@ -416,6 +574,11 @@ def _checkpoint(algo: Any, cfg: PPOTrainConfig, run_dir: Path, iteration: int, e
         "history": history,
         "net_spec": net_spec(cfg).to_dict(),
         "layout": load_layout(cfg.env.layout).name,
+        "checkpoint": {"sha256": digest, "files": hashes},
     }
-    (run_dir / PROGRESS_FILE).write_text(json.dumps(progress))
+    tmp = run_dir / f"{PROGRESS_FILE}.tmp"
+    tmp.write_text(json.dumps(progress))
+    os.replace(tmp, run_dir / PROGRESS_FILE)
+    shutil.rmtree(old, ignore_errors=True)
+    return digest
 

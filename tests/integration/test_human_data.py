@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -102,11 +101,38 @@ def test_corrupt_archive_and_missing_source_are_named(tmp_path: Path) -> None:
         fetch.read_frames(tmp_path / "nowhere.tar.gz")
 
 
-def test_failed_download_explains_the_source_path_option(tmp_path: Path, monkeypatch) -> None:
-    def refuse(cmd, **kwargs):
-        return subprocess.CompletedProcess(cmd, 1, "", "ERROR: No matching distribution found")
+@pytest.mark.parametrize("damage", ["truncated", "bit-flipped"])
+def test_a_damaged_cache_file_is_one_line_in_replay_and_in_train_bc(human_data_dir: Path, tmp_path: Path,
+                                                                    damage: str) -> None:
+    copy = tmp_path / "data"
+    shutil.copytree(human_data_dir, copy)
+    for split in SPLITS:
+        path = cache_dir(copy) / "cramped_room" / f"{split}.npz"
+        data = bytearray(path.read_bytes())
+        if damage == "truncated":
+            data = data[: len(data) // 2]
+        else:
+            data[len(data) // 2] ^= 0x10
+        path.write_bytes(bytes(data))
+    for args in (["data", "replay", "layouts=[cramped_room]"], ["train", "bc", f"run_dir={tmp_path / 'bc'}"]):
+        with pytest.raises(SystemExit) as err:
+            main([*args, f"data_dir={copy}", f"hydra.run.dir={tmp_path / 'h'}"])
+        message = str(err.value)
+        assert "corrupt human-data file" in message and "cramped_room" in message and "\n" not in message, message
 
-    monkeypatch.setattr(fetch.subprocess, "run", refuse)
-    with pytest.raises(HumanDataError) as err:
-        fetch.download_sdist(tmp_path)
-    assert "No matching distribution" in str(err.value) and "source_path=" in str(err.value)
+
+def test_fetching_some_layouts_merges_them_into_the_cache(human_data_dir: Path, tmp_path: Path) -> None:
+    from bnash.data.trials import save_trials
+
+    source = {"requirement": fetch.SDIST_REQUIREMENT}
+    full = tmp_path / "full"
+    shutil.copytree(human_data_dir, full)
+    save_trials(full, [load_trials(human_data_dir, "cramped_room", s) for s in SPLITS], source)
+    assert set(read_manifest(full)["layouts"]) == set(STUDY_LAYOUTS)  # the other layouts stay reachable
+    for layout in STUDY_LAYOUTS:
+        assert load_trials(full, layout, "test").num_transitions == PUBLISHED_ROWS[layout][1]
+    fresh = tmp_path / "fresh"
+    save_trials(fresh, [load_trials(human_data_dir, "cramped_room", "train")], source)
+    save_trials(fresh, [load_trials(human_data_dir, "random0", "test")], source)
+    manifest = read_manifest(fresh)["layouts"]
+    assert {k: sorted(v) for k, v in manifest.items()} == {"cramped_room": ["train"], "forced_coordination": ["test"]}

@@ -1,0 +1,75 @@
+"""Every command checks every stage before the first one starts, refuses to overwrite a model or a
+checkpoint without overwrite=true, and ends a bad value with one line, before Ray or MLflow start."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import ray
+
+from bnash.cli import main
+from bnash.policies.registry import shipped_path
+
+TINY = ["train.total_env_steps=400", "train.train_batch_size=400", "train.minibatch_size=200", "train.num_epochs=1",
+        "train.num_env_runners=0", "train.num_envs_per_env_runner=1", "eval_episodes=2"]
+
+
+def _fails(args: list[str], message: str) -> str:
+    was_running = ray.is_initialized()
+    with pytest.raises(SystemExit) as err:
+        main(args)
+    text = str(err.value)
+    assert message in text, text
+    assert "\n" not in text.strip() and "Traceback" not in text  # one line
+    assert ray.is_initialized() == was_running  # no Ray was started for it
+    return text
+
+
+def test_train_partners_checks_the_population_before_training_ppo_sp(tmp_path: Path) -> None:
+    _fails(["train", "partners", "noop.noop_probs=[1.5]", f"models_dir={tmp_path / 'models'}",
+            f"sp.run_dir={tmp_path / 'sp'}", f"noop.run_dir={tmp_path / 'noop'}", f"hydra.run.dir={tmp_path / 'h'}"],
+           "bnash train partners: noop rate 1.5 in noop_probs is outside [0, 1]")
+    assert not (tmp_path / "sp").exists() and not (tmp_path / "models").exists()
+
+
+def test_a_shipped_model_is_not_overwritten_without_overwrite(tmp_path: Path) -> None:
+    shipped = shipped_path("ppo_sp", "cramped_room")
+    before = shipped.stat().st_mtime_ns
+    _fails(["train", "partners", f"sp.run_dir={tmp_path / 'sp'}", f"noop.run_dir={tmp_path / 'noop'}",
+            f"hydra.run.dir={tmp_path / 'h'}"],
+           "export_path bnash/models/cramped_room/ppo_sp_s0.pt exists: overwrite=true replaces it")
+    assert shipped.stat().st_mtime_ns == before
+    _fails(["train", "sp", *TINY, f"export_path={shipped}", f"run_dir={tmp_path / 'run'}", f"hydra.run.dir={tmp_path}"],
+           f"export_path {shipped} exists")
+
+
+def test_pipeline_checks_every_stage_before_the_first(tmp_path: Path) -> None:
+    common = [f"models_root={tmp_path / 'models'}", f"run_root={tmp_path / 'runs'}",
+              f"data.data_dir={tmp_path / 'data'}", f"hydra.run.dir={tmp_path / 'h'}"]
+    _fails(["pipeline", *common, "noop.noop_probs=[1.5]"],
+           "bnash pipeline: seed 0, stage noop: noop rate 1.5 in noop_probs is outside [0, 1]")
+    _fails(["pipeline", *common, "ppo_bc.train.minibatch_size=0"],
+           "seed 0, stage ppo_bc: train.minibatch_size must be positive, got 0")
+    _fails(["pipeline", *common, "experiment.episodes_per_seed=3"], "stage experiment: episodes_per_seed must be an even")
+    _fails(["pipeline", *common, "data.layouts=[nowhere]"], "unknown layout 'nowhere'")
+    assert not (tmp_path / "runs").exists() and not (tmp_path / "data").exists()  # no stage started
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["evaluate", "env.horizon_steps=0"], "bnash evaluate: env.horizon_steps must be a positive number of steps, got 0"),
+        (["experiment", "env.horizon_steps=0"], "bnash experiment: env.horizon_steps must be a positive number"),
+        (["train", "sp", "env.horizon_steps=-1"], "bnash train sp: env.horizon_steps must be a positive number"),
+        (["train", "sp", "checkpoint_every_iterations=0"], "checkpoint_every_iterations must be at least 1"),
+        (["data", "replay", "layouts=[nowhere]"], "bnash data replay: unknown layout 'nowhere'"),
+        (["data", "replay", "splits=[valid]"], "splits must list some of train, test, got ['valid']"),
+        (["data", "fetch", "layouts=[nowhere]"], "bnash data fetch: unknown layout 'nowhere'"),
+    ],
+)
+def test_a_bad_value_is_one_line_before_any_work(args: list[str], message: str, tmp_path: Path) -> None:
+    root = tmp_path / "mlruns"
+    _fails([*args, f"hydra.run.dir={tmp_path / 'h'}", *([f"tracking.root={root}"] if args[0] != "data" else
+                                                        [f"data_dir={tmp_path / 'data'}"])], message)
+    assert not root.exists()  # no MLflow run was opened
