@@ -1,7 +1,12 @@
-"""Bridge to the reference implementation, ``overcooked==0.2.1`` (a dev-only dependency).
+"""Bridge to the reference implementation (a dev-only dependency).
 
-Used by the differential test and the speed benchmarks: it converts bnash states to the
+Used by the differential tests and the speed benchmarks: it converts bnash states to the
 reference's ``OvercookedState`` and back, and builds the reference MDP with the 2019 dynamics.
+
+Two packages provide the reference's classes under the same names: ``overcooked`` (0.2.1, the
+maintained fork bnash's tests pin, imported as ``overcooked``) and HumanCompatibleAI's own
+``overcooked_ai`` (imported as ``overcooked_ai_py``). The bridge uses whichever is installed,
+``overcooked`` first; ``package=`` names one explicitly.
 """
 
 from __future__ import annotations
@@ -24,32 +29,42 @@ REFERENCE_LAYOUT_NAMES = {
     "counter_circuit": "random3",
 }
 
-def _overcooked() -> Any:
-    try:
-        from overcooked.mdp import actions as ref_actions
-        from overcooked.mdp import overcooked_mdp
-    except ImportError as err:  # pragma: no cover - only without the dev extra
-        raise ImportError(
-            "the reference implementation is a dev dependency: pip install -e '.[dev]'"
-        ) from err
-    return overcooked_mdp, ref_actions
+#: The packages that provide the reference, by import name, in the order they are tried.
+REFERENCE_PACKAGES = ("overcooked", "overcooked_ai_py")
 
 
-def reference_mdp(layout: Layout) -> Any:
+def _overcooked(package: str | None = None) -> Any:
+    """``(overcooked_mdp, actions)`` modules of ``package``, or of the first installed one."""
+    import importlib
+
+    if package is not None and package not in REFERENCE_PACKAGES:
+        raise ValueError(f"package must be one of {list(REFERENCE_PACKAGES)}, got {package!r}")
+    for name in [package] if package else REFERENCE_PACKAGES:
+        try:
+            return (importlib.import_module(f"{name}.mdp.overcooked_mdp"), importlib.import_module(f"{name}.mdp.actions"))
+        except ImportError:
+            continue
+    raise ImportError(
+        f"no reference implementation installed ({' or '.join(REFERENCE_PACKAGES)}); it is a dev dependency:"
+        " pip install -e '.[dev]'"
+    )
+
+
+def reference_mdp(layout: Layout, package: str | None = None) -> Any:
     """The reference ``OvercookedGridworld`` for a 2019 layout, with ``old_dynamics=True``."""
-    mdp_module, _ = _overcooked()
+    mdp_module, _ = _overcooked(package)
     return mdp_module.OvercookedGridworld.from_layout_name(REFERENCE_LAYOUT_NAMES[layout.name], old_dynamics=True)
 
 
-def reference_actions() -> list[Any]:
+def reference_actions(package: str | None = None) -> list[Any]:
     """The reference's actions in bnash index order."""
-    _, ref_actions = _overcooked()
+    _, ref_actions = _overcooked(package)
     return list(ref_actions.Action.ALL_ACTIONS)
 
 
-def to_reference(state: BatchState, game: int = 0) -> Any:
-    """Game ``game`` of a bnash state as a reference ``OvercookedState``."""
-    mdp_module, _ = _overcooked()
+def to_reference(state: BatchState, game: int = 0, package: str | None = None) -> Any:
+    """Game ``game`` of a bnash state as a reference ``OvercookedState`` of ``package``."""
+    mdp_module, _ = _overcooked(package)
     d = state.to_dict(game)
     players = []
     for p in d["players"]:

@@ -97,3 +97,19 @@ def _count_events(events: Counter[str], before, result, actions) -> None:
     for i in range(2):
         if actions[i] < C.STAY and before.player_cell[0, i] == after.player_cell[0, i]:
             events["blocked_turn"] += 1
+
+
+@pytest.mark.parametrize("package", ["overcooked", "overcooked_ai_py"])
+def test_the_bridge_works_with_each_installed_reference_package(package: str) -> None:
+    pytest.importorskip(f"{package}.mdp.overcooked_mdp")
+    layout = load_layout("cramped_room")
+    rng = np.random.default_rng(1)
+    mdp, actions = reference_mdp(layout, package), reference_actions(package)
+    ours = start_state(layout)
+    theirs = to_reference(ours, package=package)
+    for _ in range(200):
+        joint = noisy_greedy_actions(ours, rng, noise=0.3)
+        ours = step(ours, joint).state
+        theirs, _ = mdp.get_state_transition(theirs, [actions[a] for a in joint[0]])
+        assert from_reference(layout, theirs).equal_games(ours).all()
+    assert type(theirs).__module__.startswith(package)
