@@ -183,6 +183,8 @@ class BCTrainConfig:
     which: list[str] = field(default_factory=lambda: ["bc", "h_proxy"])  # bc: train split; h_proxy: test split
     torch_threads: int = 1  # torch threads (2 cores are shared by everything)
     overwrite: bool = False  # replace existing files in export_dir
+    splits: list[str] | None = None  # BC's splits, mixed, e.g. [train, play]; None: train (H_proxy: always test)
+    init_from: str | None = None  # fine-tune BC from this policy file's weights (its encoding must match)
 
 
 @dataclass
@@ -276,3 +278,25 @@ def register_configs() -> None:
     cs.store(name="experiment_schema", node=ExperimentConfig)
     cs.store(name="pipeline_schema", node=PipelineConfig)
     cs.store(name="train_bc_schema", node=BCTrainConfig)
+    cs.store(name="play_schema", node=PlayConfig)
+
+
+@dataclass
+class PlayConfig:
+    """``bnash play``: a local web game of a person with an agent, recorded into the play split."""
+
+    layout: str = "cramped_room"  # a layout name (2019 aliases accepted) or a .layout path
+    horizon_steps: int = 400  # steps per game, as in the 2019 study
+    tick_ms: int = 150  # one step every tick_ms; a player who pressed nothing stays (the 2019 web game's rate)
+    human_seat: int = 0  # the person's seat: 0 (blue) or 1 (green); the agent takes the other
+    agent: PlayerConfig = field(default_factory=lambda: PlayerConfig(kind="bayes_nash"))  # any agent bnash knows
+    models_root: str | None = None  # where shipped names resolve; None: bnash/models
+    model_seed: int = 0  # training seed of the agent's models
+    host: str = "127.0.0.1"  # this machine only; another address serves the network
+    port: int = 8765  # 0: any free port (the URL is printed)
+    data_dir: str = "data"  # the human-data cache the play split goes to (BNASH_DATA_DIR overrides in conf/)
+    max_games: int = 8  # concurrent games, one per browser tab
+    agent_threads: int = 2  # threads the agents plan in (2 cores)
+    torch_threads: int = 1  # torch threads per agent thread
+    tile_px: int = 64  # side of a grid cell in the page's frames
+    seed: int | None = None  # seeds every game's agent randomness; None: fresh entropy

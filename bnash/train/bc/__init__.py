@@ -17,7 +17,7 @@ anything.
 """
 
 from bnash.train.bc.command import MODEL_SPLITS, check_config, train_human_model, train_human_models
-from bnash.train.bc.data import BCDataset, ValidationSplit, class_balance, human_dataset, split_validation
+from bnash.train.bc.data import BCDataset, ValidationSplit, class_balance, concat_datasets, human_dataset, split_validation
 from bnash.train.bc.fit import FitResult, Scores, fit_bc, score
 
 __all__ = [
@@ -28,6 +28,7 @@ __all__ = [
     "ValidationSplit",
     "check_config",
     "class_balance",
+    "concat_datasets",
     "fit_bc",
     "human_dataset",
     "score",

@@ -18,18 +18,52 @@ from tqdm import tqdm
 
 from bnash import tracking
 from bnash.config import BCTrainConfig
-from bnash.data.trials import load_trials
+from bnash.data.trials import ALL_SPLITS, load_trials
+from bnash.data.trials import human_seats as trial_human_seats
 from bnash.env.layouts import load_layout
 from bnash.env.observations import check_kind
-from bnash.policies.artifact import EncodingSpec, save_policy
+from bnash.policies.artifact import EncodingSpec, TorchPolicy, load_policy, save_policy
 from bnash.train.bc import report
-from bnash.train.bc.data import ValidationSplit, check_history, human_dataset, split_validation, validation_mask
+from bnash.train.bc.data import (
+    BCDataset,
+    ValidationSplit,
+    check_history,
+    concat_datasets,
+    human_dataset,
+    split_validation,
+    validation_mask,
+)
 from bnash.train.bc.fit import EpochResult, fit_bc, score
 
 #: Which split each human model is fitted on.
 MODEL_SPLITS: dict[str, str] = {"bc": "train", "h_proxy": "test"}
 #: Observation kinds a human model can be cloned on (vectors for the 2019 MLP).
 HUMAN_MODEL_OBSERVATIONS = ("featurize_2019", "featurize_2019_counters", "features")
+
+
+def model_splits(cfg: BCTrainConfig, model: str) -> list[str]:
+    """The splits a model is fitted on: ``cfg.splits`` for BC (e.g. ``[train, play]``), else its own."""
+    return list(cfg.splits) if model == "bc" and cfg.splits else [MODEL_SPLITS[model]]
+
+
+def init_policy(cfg: BCTrainConfig, model: str) -> TorchPolicy | None:
+    """The policy BC is fine-tuned from (``init_from``), or None (fresh weights; always for H_proxy)."""
+    return load_policy(cfg.init_from) if model == "bc" and cfg.init_from else None
+
+
+def _check_init(cfg: BCTrainConfig, layout: str) -> None:
+    """``init_from`` must be a policy of the same encoding and widths as this fit would make."""
+    init = init_policy(cfg, "bc")  # PolicyArtifactError for a missing or corrupt file
+    if init is None:
+        return
+    have = {"layout": init.encoding.layout, "observation": init.encoding.observation, "history": init.encoding.history,
+            "hidden": list(init.net.spec.hidden)}
+    want = {"layout": layout, "observation": cfg.observation, "history": cfg.history, "hidden": list(cfg.hidden)}
+    differ = [k for k in have if have[k] != want[k]]
+    if differ:
+        made, asked = (", ".join(f"{k}={d[k]}" for k in differ) for d in (have, want))
+        raise ValueError(f"init_from={cfg.init_from} was made with {made}, this fit has {asked}; set those to"
+                         f" fine-tune it, or pick another file")
 
 
 def export_path(cfg: BCTrainConfig, model: str) -> Path | None:
@@ -60,6 +94,12 @@ def check_config(cfg: BCTrainConfig) -> None:
     unknown = [w for w in cfg.which if w not in MODEL_SPLITS]
     if not cfg.which or unknown or len(set(cfg.which)) != len(cfg.which):
         raise ValueError(f"which must list distinct models among {list(MODEL_SPLITS)}, got {list(cfg.which)}")
+    if cfg.splits is not None:
+        bad = [s for s in cfg.splits if s not in ALL_SPLITS or s == MODEL_SPLITS["h_proxy"]]
+        if not cfg.splits or bad or len(set(cfg.splits)) != len(cfg.splits):
+            raise ValueError(f"splits must list distinct splits among {[s for s in ALL_SPLITS if s != 'test']}, got"
+                             f" {list(cfg.splits)} (the test split's people are H_proxy's: evaluation only)")
+    _check_init(cfg, layout.name)
     from bnash.env.observations import Observer
 
     Observer(layout, cfg.observation)  # a layout the 2019 features cannot handle fails here
@@ -67,20 +107,34 @@ def check_config(cfg: BCTrainConfig) -> None:
         target = export_path(cfg, model)
         if target is not None and target.exists() and not cfg.overwrite:
             raise ValueError(f"{target} exists; pass overwrite=true to replace it, or another export_dir")
-        trials = load_trials(cfg.data_dir, cfg.layout, MODEL_SPLITS[model])
-        validation_mask(trials.game, trials.step, cfg.val_fraction, cfg.seed,
-                        f"the {MODEL_SPLITS[model]} split of layout {layout.name!r}")
+        games, steps, offset = [], [], 0
+        for split in model_splits(cfg, model):
+            trials = load_trials(cfg.data_dir, cfg.layout, split)
+            trial_human_seats(cfg.data_dir, trials)  # a play split without its games' metadata fails here
+            games.append(trials.game + offset)
+            steps.append(trials.step)
+            offset += int(trials.game.max()) + 1 if trials.num_transitions else 0
+        validation_mask(np.concatenate(games), np.concatenate(steps), cfg.val_fraction, cfg.seed,
+                        f"the {'+'.join(model_splits(cfg, model))} split of layout {layout.name!r}")
 
 
 def prepare(cfg: BCTrainConfig, model: str, log: Callable[[str], Any]) -> ValidationSplit:
-    """The model's rows, encoded, split into training and held-out games."""
-    layout, split = load_layout(cfg.layout), MODEL_SPLITS[model]
-    trials = load_trials(cfg.data_dir, cfg.layout, split)
-    data = human_dataset(trials, cfg.horizon_steps, cfg.observation, cfg.history)
+    """The model's rows, encoded, split into training and held-out games. Several splits are
+    mixed; in the play split only the person's seat counts."""
+    layout, split = load_layout(cfg.layout), "+".join(model_splits(cfg, model))
+    datasets: list[BCDataset] = []
+    games = 0
+    for name in model_splits(cfg, model):
+        trials = load_trials(cfg.data_dir, cfg.layout, name)
+        datasets.append(human_dataset(trials, cfg.horizon_steps, cfg.observation, cfg.history,
+                                      trial_human_seats(cfg.data_dir, trials)))
+        games += trials.num_games
+    data = concat_datasets(datasets)
     parts = split_validation(data, cfg.val_fraction, cfg.seed, where=f"the {split} split of layout {layout.name!r}")
     held = f" (games {list(parts.val_games)})" if parts.val_games else ""
-    log(f"[{model}] {layout.name} {split}: {trials.num_games} games, {len(data)} rows (both seats), {cfg.observation}"
-        f" observations, history {cfg.history}; validation {len(parts.val)} rows by {parts.by}{held}")
+    log(f"[{model}] {layout.name} {split}: {games} games, {len(data)} rows (every person's seat), {cfg.observation}"
+        f" observations, history {cfg.history}; validation {len(parts.val)} rows by {parts.by}{held}"
+        + (f"; fine-tuning {cfg.init_from}" if init_policy(cfg, model) is not None else ""))
     return parts
 
 
@@ -108,7 +162,8 @@ def train_human_model(cfg: BCTrainConfig, model: str, log: Callable[[str], Any] 
     Logs one MLflow run named ``model``; writes the policy, curves, confusion matrix and history
     under ``<run_dir>/<model>/`` and exports the policy to ``export_dir``. Returns a summary dict.
     """
-    start, layout, split = time.time(), load_layout(cfg.layout).name, MODEL_SPLITS[model]
+    start, layout, split = time.time(), load_layout(cfg.layout).name, "+".join(model_splits(cfg, model))
+    init = init_policy(cfg, model)
     parts = prepare(cfg, model, log)
     out_dir = Path(cfg.run_dir) / model
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -119,7 +174,7 @@ def train_human_model(cfg: BCTrainConfig, model: str, log: Callable[[str], Any] 
         with epoch_progress(model, cfg.max_epochs) as progress:
             fit = fit_bc(parts.train, parts.val, observation=cfg.observation, hidden=cfg.hidden, lr=cfg.lr,
                          batch_size=cfg.batch_size, max_epochs=cfg.max_epochs, patience=cfg.patience, seed=cfg.seed,
-                         callbacks=[mlflow_callback(run_id), progress])
+                         callbacks=[mlflow_callback(run_id), progress], init=None if init is None else init.net)
         final = score(fit.net, parts.val)
         tracking.log_metrics(run_id, report.final_metrics(fit, final), step=fit.epochs)
         metadata = report.policy_metadata(cfg, model, split, layout, fit, final, parts)

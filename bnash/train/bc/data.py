@@ -16,17 +16,21 @@ and its RLlib port) where it is documented:
 
 An optional ``history="prev_action"`` appends the one-hot of the player's own previous action
 (STAY at a game's first step): humans repeat key presses, and this is beyond the 2019 models.
+
+Games played in ``bnash play`` (the ``play`` split) have one person and one agent: only the
+person's rows are kept (``human_seat``), and splits can be mixed (:func:`concat_datasets`).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Final
 
 import numpy as np
 
-from bnash.data.trials import HumanDataError, Trials
+from bnash.data.trials import BOTH_SEATS, HumanDataError, Trials
 from bnash.env import constants as C
 from bnash.env.observations import Observer
 from bnash.env.state import TIMESTEP, BatchState
@@ -79,9 +83,12 @@ def previous_actions(trials: Trials) -> np.ndarray:
 
 def human_dataset(
     trials: Trials, horizon_steps: int = C.DEFAULT_HORIZON_STEPS, observation: str = "featurize_2019",
-    history: str = "none",
+    history: str = "none", human_seat: np.ndarray | None = None,
 ) -> BCDataset:
     """Every player's transitions of ``trials`` from both positions: ``2 N`` rows, seat 0 first.
+
+    ``human_seat`` ``(N,)`` (``bnash.data.trials.human_seats``) keeps, in each row, only the seat a
+    person played (``BOTH_SEATS``: both): the play split's agent is not a human to clone.
 
     The 2019 games last about 1,200 steps, three of bnash's 400-step episodes. The logged step is
     folded modulo ``horizon_steps`` before encoding, so a time-left feature (compact features) takes
@@ -96,12 +103,32 @@ def human_dataset(
         onehot = np.eye(C.NUM_ACTIONS, dtype=np.float32)[previous_actions(trials)]  # (N, 2, 6)
         seats = [np.concatenate([seats[i], onehot[:, i]], axis=1) for i in range(2)]
     n = trials.num_transitions
-    return BCDataset(
+    rows = BCDataset(
         obs=np.ascontiguousarray(np.concatenate(seats)),
         actions=np.concatenate([trials.joint_action[:, 0], trials.joint_action[:, 1]]).astype(np.int64),
         game=np.concatenate([trials.game, trials.game]).astype(np.int32),
         step=np.concatenate([trials.step, trials.step]).astype(np.int32),
         seat=np.repeat(np.array([0, 1], dtype=np.int8), n),
+    )
+    if human_seat is None or (human_seat == BOTH_SEATS).all():
+        return rows
+    seat = np.concatenate([human_seat, human_seat])
+    return rows.select((seat == BOTH_SEATS) | (seat == rows.seat))
+
+
+def concat_datasets(parts: Sequence[BCDataset]) -> BCDataset:
+    """Rows of several splits as one set; each part's games are renumbered after the previous
+    part's, so that games stay distinct for the validation split."""
+    offset, games = 0, []
+    for part in parts:
+        games.append(part.game + offset)
+        offset += int(part.game.max()) + 1 if len(part) else 0
+    return BCDataset(
+        obs=np.ascontiguousarray(np.concatenate([p.obs for p in parts])),
+        actions=np.concatenate([p.actions for p in parts]),
+        game=np.concatenate(games).astype(np.int32),
+        step=np.concatenate([p.step for p in parts]),
+        seat=np.concatenate([p.seat for p in parts]),
     )
 
 

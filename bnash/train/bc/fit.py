@@ -151,12 +151,17 @@ def fit_bc(
     patience: int = 10,
     seed: int = 0,
     callbacks: Sequence[Callable[[EpochResult], Any]] = (),
+    init: PolicyNet | None = None,
 ) -> FitResult:
     """Fit a :class:`PolicyNet` policy head to ``train`` by cross-entropy; keep the best on ``val``.
 
     ``seed`` seeds the initial weights and the minibatch order; every callback sees each epoch.
+    ``init`` starts from that network's weights instead (fine-tuning; same architecture); its
+    copy is trained, ``init`` itself is left as it is.
     """
     net = new_net(observation, int(train.obs.shape[1]), hidden, seed)
+    if init is not None:
+        net.load_state_dict(init.state_dict())
     history: list[dict[str, float]] = []
     best_epoch, epoch, best_weights = 0, 0, copy.deepcopy(net.state_dict())
     for result, best_state in fit_epochs(net, train, val, lr=lr, batch_size=batch_size, max_epochs=max_epochs,

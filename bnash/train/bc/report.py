@@ -69,6 +69,7 @@ def policy_metadata(cfg: BCTrainConfig, model: str, split: str, layout: str, fit
         "val_games": list(parts.val_games),
         "git_commit": tracking.git_commit(),
         "unstuck": bool(cfg.unstuck),
+        "init_from": cfg.init_from if model == "bc" else None,  # fine-tuned from this policy file
         "evaluation_only": model == "h_proxy",
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }

@@ -1,0 +1,8 @@
+"""``bnash play``: people play with an agent in the browser, and every game becomes human data.
+
+Reading order: ``game`` (one live game: the tick, the agent's plan, the frame, what the agent
+thinks), ``recording`` (the journal written as the game goes, the play split, the 2019 columns),
+``server`` (the aiohttp app: the page, websockets, one timer per game), ``command`` (``bnash
+play``), and for benchmarks and tests ``client`` (a policy playing through the server) and
+``scripted`` (a quirky scripted cook standing in for a person). The page is ``static/``.
+"""

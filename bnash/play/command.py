@@ -1,0 +1,95 @@
+"""``bnash play``: check the settings, build the agent once, then serve the page until stopped."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import logging
+import sys
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from bnash.config import PlayConfig, PlayerConfig
+from bnash.env.layouts import load_layout
+from bnash.evaluate.harness import AgentSpec
+from bnash.play.server import PlayServer, PlaySettings
+from bnash.policies.base import Policy
+
+MIN_TICK_MS = 10  # below this the page cannot draw every frame
+MAX_PORT = 65535
+
+
+def agent_spec(cfg: PlayerConfig, models_root: str | None) -> AgentSpec:
+    """The agent as the evaluator builds it: a policy spec, Bayes-Nash with its types, or a user's
+    class (``_target_``). User classes go through the evaluator's own builder, which imports Ray,
+    so only they pay for it."""
+    if cfg._target_:
+        from bnash.evaluate.experiment import player_spec
+
+        return player_spec(cfg, models_root)
+    if cfg.kind == "bayes_nash":
+        return AgentSpec(name=cfg.name or "bayes_nash", bayes_nash=cfg.bayes_nash, types=list(cfg.types), models_dir=models_root)
+    if cfg.kind != "policy":
+        raise ValueError(f"agent.kind must be 'policy' or 'bayes_nash', got {cfg.kind!r}")
+    return AgentSpec(name=cfg.name or cfg.policy, policy=cfg.policy, models_dir=models_root)
+
+
+def agent_label(cfg: PlayerConfig) -> str:
+    if cfg._target_:
+        return cfg.name or cfg._target_
+    if cfg.kind == "bayes_nash":
+        types = ", ".join(map(str, cfg.types))
+        return f"{cfg.name or 'Bayes-Nash'} (types {types}; k={cfg.bayes_nash.k}, H={cfg.bayes_nash.horizon})"
+    return cfg.name or cfg.policy
+
+
+def check_play(cfg: PlayConfig) -> PlaySettings:
+    """Every setting and the agent itself, before the server starts; a bad one raises ValueError
+    (or the loader's own error) naming it and what is allowed."""
+    layout = load_layout(cfg.layout)  # LayoutError lists the known layouts
+    if cfg.horizon_steps < 1:
+        raise ValueError(f"horizon_steps must be a positive number of steps, got {cfg.horizon_steps}")
+    if cfg.tick_ms < MIN_TICK_MS:
+        raise ValueError(f"tick_ms must be at least {MIN_TICK_MS}, got {cfg.tick_ms}")
+    if cfg.human_seat not in (0, 1):
+        raise ValueError(f"human_seat must be 0 (blue, player 0) or 1 (green, player 1), got {cfg.human_seat}")
+    if not 0 <= cfg.port <= MAX_PORT:
+        raise ValueError(f"port must be in 0..{MAX_PORT} (0: any free port), got {cfg.port}")
+    for key in ("max_games", "agent_threads", "tile_px"):
+        if getattr(cfg, key) < 1:
+            raise ValueError(f"{key} must be a positive integer, got {getattr(cfg, key)}")
+    spec = agent_spec(cfg.agent, cfg.models_root)
+
+    def make_agent() -> Policy:
+        return spec.build(layout.name, cfg.model_seed, cfg.horizon_steps)
+
+    try:
+        make_agent()  # an unknown spec, a missing model or a bad setting stops here, not in a tab
+    except (ValueError, FileNotFoundError) as err:
+        raise ValueError(f"agent {spec.name!r}: {err}") from err
+    recorded: dict[str, Any] = dataclasses.asdict(cfg.agent) | {"model_seed": cfg.model_seed, "models_root": cfg.models_root}
+    return PlaySettings(layout=layout, make_agent=make_agent, agent_spec=recorded, agent_label=agent_label(cfg.agent),
+                        human_seat=cfg.human_seat, horizon_steps=cfg.horizon_steps, tick_ms=cfg.tick_ms,
+                        tile_px=cfg.tile_px, max_games=cfg.max_games, agent_threads=cfg.agent_threads,
+                        data_dir=Path(cfg.data_dir), seed=cfg.seed)
+
+
+def play_command(cfg: PlayConfig, settings: PlaySettings | None = None) -> None:
+    """``bnash play``: serve the game on ``cfg.host:cfg.port`` until SIGINT or SIGTERM."""
+    if not logging.getLogger().handlers:
+        logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    torch.set_num_threads(cfg.torch_threads)
+    settings = check_play(cfg) if settings is None else settings
+    server = PlayServer(settings)
+
+    def ready(url: str) -> None:
+        print(f"bnash play: serving {url} ({settings.layout.name}, {settings.tick_ms} ms ticks, {settings.horizon_steps}"
+              f" steps, you are player {settings.human_seat}; partner {settings.agent_label}); trials go to the play split"
+              f" of {settings.data_dir}. Ctrl-C stops.", flush=True)
+
+    try:
+        asyncio.run(server.serve(cfg.host, cfg.port, ready))
+    except OSError as err:  # the port is taken, or the host is not this machine's
+        sys.exit(f"bnash play: cannot serve on {cfg.host}:{cfg.port}: {err}")

@@ -1,0 +1,340 @@
+"""The ``bnash play`` web server: the page, one websocket per browser tab, one game per websocket
+at a time, each game on its own fixed-rate timer.
+
+Why aiohttp: one asyncio library serves the static page, the websockets and the JSON endpoints, and
+also gives the benchmarks and tests their Python websocket client. It is well kept, and already in
+bnash's resolved set (Ray's dashboard depends on it), so pinning it adds nothing new to resolve.
+
+Routes: ``GET /`` the page; ``/static/*`` its script and style; ``/ws`` the game; ``/api/setup``
+the game's settings; ``/api/games`` the live games (participant, tick, positions, score);
+``/api/stats`` tick lateness and agent time over the recent ticks of every game.
+
+The websocket speaks JSON text messages. The page sends ``{"type": "start", "participant": 7}``
+(a new game; ``participant`` optional) and ``{"type": "action", "action": "north"}`` (one of
+``bnash.env.constants.ACTION_NAMES``); anything else is logged and ignored, and the game goes on.
+The server sends ``hello`` (the settings, once), ``state`` every tick (the frame, score, time
+left, the packed state row, the joint action), ``agent`` once the agent has planned (belief,
+chosen type, equilibria, its compute time), ``end`` (the score and where the trial went) and
+``error``. A tab that closes ends its game, and the game's trial is kept.
+
+Timing. Ticks are scheduled at ``start + n * tick`` on the event loop's monotonic clock. The
+agent plans its action for a state during the tick before it is needed, in a thread pool
+(:mod:`bnash.play.game`), so a tick only steps the simulator and sends a frame; a tick whose agent
+is still planning waits for it and is late by that much. A tick more than one tick late moves the
+schedule on instead of bunching the ticks that follow.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import signal
+import sys
+from collections import deque
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+from aiohttp import WSMsgType, web
+
+from bnash.env import constants as C
+from bnash.env.layouts import Layout
+from bnash.play.game import SEAT_COLOURS, LiveGame
+from bnash.play.recording import FinalizedGame, JournalWriter, finalize_journal, journal_dir, recover_journals
+from bnash.policies.base import Policy
+
+log = logging.getLogger("bnash.play")
+
+STATIC_DIR: Final = Path(__file__).resolve().parent / "static"
+STATS_WINDOW_TICKS: Final = 20_000  # /api/stats summarises this many recent ticks
+HEARTBEAT_S: Final = 5.0  # websocket ping period: a vanished tab is noticed within about two
+SWITCH_INTERVAL_S: Final = 0.001  # the GIL's switch interval: the event loop waits at most this for a thread
+MAX_MESSAGE_BYTES: Final = 4096  # a page never sends more; a larger message is dropped as malformed
+ACTIONS_BY_NAME: Final = {name: i for i, name in enumerate(C.ACTION_NAMES)}
+
+
+@dataclass(frozen=True)
+class PlaySettings:
+    """What the server needs, typed (the command builds it from ``PlayConfig``)."""
+
+    layout: Layout
+    make_agent: Callable[[], Policy]  # a fresh agent for each game
+    agent_spec: dict[str, Any]  # recorded with every trial
+    agent_label: str
+    human_seat: int = 0
+    horizon_steps: int = C.DEFAULT_HORIZON_STEPS
+    tick_ms: int = 150
+    tile_px: int = 64
+    max_games: int = 8
+    agent_threads: int = 2
+    data_dir: Path = Path("data")
+    seed: int | None = None
+
+
+@dataclass
+class ServerStats:
+    """Counters and the recent ticks of every game."""
+
+    games_started: int = 0
+    games_finished: int = 0
+    ignored_messages: int = 0
+    overruns: int = 0  # ticks more than one tick late (the schedule moved on)
+    agent_late_ticks: int = 0  # ticks that waited for the agent's plan
+    lateness_ms: deque[float] = field(default_factory=lambda: deque(maxlen=STATS_WINDOW_TICKS))
+    agent_ms: deque[float] = field(default_factory=lambda: deque(maxlen=STATS_WINDOW_TICKS))
+    agent_cpu_ms: deque[float] = field(default_factory=lambda: deque(maxlen=STATS_WINDOW_TICKS))
+
+    def summary(self) -> dict[str, Any]:
+        def pct(values: deque[float]) -> dict[str, float]:
+            if not values:
+                return {}
+            arr = np.asarray(values)
+            return {q: round(float(np.percentile(arr, p)), 3) for q, p in (("p50", 50), ("p95", 95), ("p99", 99))} | {
+                "max": round(float(arr.max()), 3), "mean": round(float(arr.mean()), 3)}
+
+        return {"games_started": self.games_started, "games_finished": self.games_finished,
+                "ignored_messages": self.ignored_messages, "overruns": self.overruns,
+                "agent_late_ticks": self.agent_late_ticks, "ticks": len(self.lateness_ms),
+                "lateness_ms": pct(self.lateness_ms), "agent_ms": pct(self.agent_ms), "agent_cpu_ms": pct(self.agent_cpu_ms)}
+
+
+class PlayServer:
+    """The app and its games. Build with :class:`PlaySettings`, then :meth:`serve` or :meth:`app`."""
+
+    def __init__(self, settings: PlaySettings) -> None:
+        self.settings = settings
+        self.stats = ServerStats()
+        self.games: dict[str, LiveGame] = {}
+        self._stops: dict[str, asyncio.Event] = {}
+        self._tasks: set[asyncio.Task[None]] = set()
+        # Agents plan in these threads; frames are drawn in their own thread so that a frame never
+        # queues behind another game's planning.
+        self._agent_pool = ThreadPoolExecutor(settings.agent_threads, thread_name_prefix="bnash-play-agent")
+        self._frame_pool = ThreadPoolExecutor(1, thread_name_prefix="bnash-play-frame")
+        self._seeds = np.random.SeedSequence(settings.seed)
+
+    # --- the app ---
+    def app(self) -> web.Application:
+        app = web.Application()
+        app.add_routes([
+            web.get("/", self._index), web.get("/ws", self._websocket), web.get("/api/setup", self._setup),
+            web.get("/api/games", self._games), web.get("/api/stats", self._stats),
+            web.static("/static", STATIC_DIR),
+        ])
+        app.on_shutdown.append(self._on_shutdown)
+        return app
+
+    def hello(self) -> dict[str, Any]:
+        s = self.settings
+        return {"type": "hello", "layout": {"name": s.layout.name, "rows": list(s.layout.rows), "width": s.layout.width,
+                                            "height": s.layout.height},
+                "human_seat": s.human_seat, "colour": SEAT_COLOURS[s.human_seat], "tick_ms": s.tick_ms,
+                "horizon_steps": s.horizon_steps, "tile_px": s.tile_px, "agent": s.agent_label,
+                "agent_spec": s.agent_spec, "actions": list(C.ACTION_NAMES)}
+
+    async def _index(self, request: web.Request) -> web.FileResponse:
+        return web.FileResponse(STATIC_DIR / "index.html")
+
+    async def _setup(self, request: web.Request) -> web.Response:
+        return web.json_response(self.hello())
+
+    async def _games(self, request: web.Request) -> web.Response:
+        return web.json_response([g.public_view() for g in self.games.values()])
+
+    async def _stats(self, request: web.Request) -> web.Response:
+        return web.json_response(self.stats.summary() | {"games_live": len(self.games)})
+
+    # --- one tab ---
+    async def _websocket(self, request: web.Request) -> web.WebSocketResponse:
+        ws = web.WebSocketResponse(heartbeat=HEARTBEAT_S, max_msg_size=MAX_MESSAGE_BYTES)
+        await ws.prepare(request)
+        peer = request.remote
+        await ws.send_json(self.hello())
+        game: LiveGame | None = None
+        task: asyncio.Task[None] | None = None
+        ignored = 0
+        try:
+            async for msg in ws:
+                message = self._parse(msg, peer)
+                kind = None if message is None else message.get("type")
+                playing = task is not None and not task.done()
+                if message is not None and kind == "start":
+                    if not playing:  # a start during a game changes nothing
+                        game = await self._new_game(ws, message)
+                        task = None if game is None else self._spawn(self._run(game, ws))
+                elif message is not None and kind == "action" and message.get("action") in ACTIONS_BY_NAME:
+                    if playing and game is not None:
+                        game.press(ACTIONS_BY_NAME[message["action"]])
+                else:
+                    if message is not None:
+                        log.warning("ignored a malformed message from %s: %.200s", peer, json.dumps(message))
+                    ignored += 1
+                    self.stats.ignored_messages += 1
+                    if game is not None:
+                        game.ignored_messages += 1
+        finally:
+            if game is not None and task is not None and not task.done():
+                self._stops[game.uid].set()  # the tab is gone: end its game, keep its trial
+                await task
+        log.info("connection from %s closed (%d malformed messages ignored)", peer, ignored)
+        return ws
+
+    @staticmethod
+    def _parse(msg: Any, peer: str | None) -> dict[str, Any] | None:
+        """The message as a dict, or None (logged) if it is not a JSON object."""
+        if msg.type != WSMsgType.TEXT:
+            if msg.type in (WSMsgType.BINARY, WSMsgType.ERROR):
+                log.warning("ignored a %s websocket message from %s", msg.type.name, peer)
+            return None
+        try:
+            message = json.loads(msg.data)
+        except json.JSONDecodeError as err:
+            log.warning("ignored a malformed message from %s (%s): %.200r", peer, err, msg.data)
+            return None
+        if not isinstance(message, dict):
+            log.warning("ignored a malformed message from %s (not an object): %.200r", peer, msg.data)
+            return None
+        return message
+
+    async def _new_game(self, ws: web.WebSocketResponse, message: dict[str, Any]) -> LiveGame | None:
+        s = self.settings
+        if len(self.games) >= s.max_games:
+            await ws.send_json({"type": "error", "message": f"the server is full ({s.max_games} games); try again later"})
+            return None
+        participant = message.get("participant")
+        if not isinstance(participant, int) or isinstance(participant, bool):
+            if participant is not None:
+                log.warning("ignored a participant id that is not an integer: %.100r", participant)
+            participant = -1
+        loop = asyncio.get_running_loop()
+        agent = await loop.run_in_executor(self._agent_pool, s.make_agent)
+        rng = np.random.default_rng(self._seeds.spawn(1)[0])
+        game = LiveGame(s.layout, agent, s.agent_spec, s.human_seat, s.horizon_steps, s.tick_ms, rng,
+                        participant=participant, tile_px=s.tile_px)
+        game.journal = JournalWriter(journal_dir(s.data_dir) / f"{game.uid}.jsonl", game.header())
+        self.games[game.uid] = game
+        self._stops[game.uid] = asyncio.Event()
+        self.stats.games_started += 1
+        log.info("game %s started: participant %d in seat %d with %s", game.uid, participant, s.human_seat, s.agent_label)
+        return game
+
+    def _spawn(self, coro: Any) -> asyncio.Task[None]:
+        task = asyncio.ensure_future(coro)
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+        return task
+
+    # --- one game's timer ---
+    async def _run(self, game: LiveGame, ws: web.WebSocketResponse) -> None:
+        loop = asyncio.get_running_loop()
+        stop = self._stops[game.uid]
+        tick_s = game.tick_ms / 1000.0
+        ended = "finished"
+        try:
+            await loop.run_in_executor(self._agent_pool, game.begin)
+            frame = await loop.run_in_executor(self._frame_pool, game.frame)
+            await ws.send_json(game.state_message(frame, 0.0))
+            await ws.send_json(game.agent_message())
+            start, n = loop.time(), 0
+            while not game.done:
+                n += 1
+                deadline = start + n * tick_s
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(stop.wait(), timeout=max(0.0, deadline - loop.time()))
+                if stop.is_set():
+                    ended = "disconnected" if ws.closed else "server_stopped"
+                    break
+                game.advance(lateness_ms=(loop.time() - deadline) * 1e3)
+                frame = await loop.run_in_executor(self._frame_pool, game.frame)
+                thinking = loop.run_in_executor(self._agent_pool, game.think)
+                lateness = loop.time() - deadline
+                await ws.send_json(game.state_message(frame, lateness * 1e3))
+                self.stats.lateness_ms.append(lateness * 1e3)
+                if lateness > tick_s:
+                    self.stats.overruns += 1
+                    start += lateness  # the schedule moves on: no burst of catch-up ticks
+                await thinking  # the agent's plan for the new state
+                if loop.time() > start + (n + 1) * tick_s:
+                    self.stats.agent_late_ticks += 1  # it overran the tick: the next one is late
+                self._record_agent_time(game)
+                await ws.send_json(game.agent_message())
+        except (ConnectionResetError, RuntimeError) as err:  # aiohttp raises these for a socket that closed mid-send
+            ended = "disconnected"
+            log.info("game %s: connection lost (%s)", game.uid, err)
+        finally:
+            finalized = await loop.run_in_executor(self._agent_pool, self._finish, game, ended)
+            self.games.pop(game.uid, None)
+            self._stops.pop(game.uid, None)
+            self.stats.games_finished += 1
+        if not ws.closed:
+            with contextlib.suppress(ConnectionResetError, RuntimeError):
+                await ws.send_json(self._end_message(game, ended, finalized))
+
+    def _record_agent_time(self, game: LiveGame) -> None:
+        timing = game.timing
+        if timing is not None and timing.agent_ms is not None and timing.agent_cpu_ms is not None:
+            self.stats.agent_ms.append(timing.agent_ms)
+            self.stats.agent_cpu_ms.append(timing.agent_cpu_ms)
+
+    def _finish(self, game: LiveGame, ended: str) -> FinalizedGame | None:
+        """Close the journal and add the game to the play split (thread); the journal stays for
+        recovery if that fails."""
+        if game.journal is None:
+            return None
+        game.journal.close(ended, steps=game.t, score=game.score)
+        try:
+            finalized = finalize_journal(self.settings.data_dir, game.journal.path)
+        except Exception:
+            log.exception("game %s: could not add the game to the play split; its journal %s is kept", game.uid,
+                          game.journal.path)
+            return None
+        log.info("game %s %s after %d steps, score %d%s", game.uid, ended, game.t, game.score,
+                 f": play game {finalized.game} of {finalized.layout}" if finalized else " (no step: not recorded)")
+        return finalized
+
+    def _end_message(self, game: LiveGame, ended: str, finalized: FinalizedGame | None) -> dict[str, Any]:
+        return {"type": "end", "uid": game.uid, "ended": ended, "steps": game.t, "score": game.score,
+                "recorded": finalized is not None, "game": None if finalized is None else finalized.game,
+                "split": "play", "data_dir": str(self.settings.data_dir)}
+
+    async def _on_shutdown(self, app: web.Application) -> None:
+        for stop in self._stops.values():
+            stop.set()
+        if self._tasks:
+            await asyncio.gather(*self._tasks, return_exceptions=True)
+
+    def close(self) -> None:
+        self._agent_pool.shutdown(wait=True)
+        self._frame_pool.shutdown(wait=True)
+
+    # --- running it ---
+    async def serve(self, host: str, port: int, ready: Callable[[str], None] | None = None) -> None:
+        """Serve until SIGINT or SIGTERM, then end every game (keeping its trial) and return."""
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        recovered = await asyncio.get_running_loop().run_in_executor(self._agent_pool, recover_journals, self.settings.data_dir)
+        for g in recovered:
+            log.info("recovered an unfinished game of a previous server: play game %d of %s (%d steps)", g.game, g.layout,
+                     g.steps)
+        runner = web.AppRunner(self.app(), handle_signals=False, access_log=None)
+        await runner.setup()
+        site = web.TCPSite(runner, host, port)
+        await site.start()
+        bound = runner.addresses[0][1] if runner.addresses else port
+        url = f"http://{host}:{bound}/"
+        if ready is not None:
+            ready(url)
+        done = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, done.set)
+        try:
+            await done.wait()
+        finally:
+            log.info("stopping: ending %d live game(s)", len(self.games))
+            await runner.cleanup()  # runs _on_shutdown: every game ends and is recorded
+            self.close()
