@@ -86,3 +86,18 @@ def test_the_episode_gif_is_readable_and_shows_the_score(tmp_path: Path, capsys)
     frames = iio.imread(gif, index=None)
     assert frames.shape[2] >= 400  # wide enough to read: (frames, height, width, channels)
     assert frames.shape[1] > 4 * frames.shape[2] // 5  # cramped_room's 4 x 5 tiles plus the HUD strip on top
+
+
+def test_the_readme_scripted_partner_acts_and_cannot_be_a_type(tmp_path: Path, capsys, monkeypatch) -> None:
+    examples = str(Path(__file__).resolve().parents[2] / "examples")
+    monkeypatch.syspath_prepend(examples)
+    from lazy_cook import LazyCook
+
+    from bnash.bayes_nash.types import TypeSpec, load_types
+
+    summary = _run_evaluate(tmp_path, "agent.kind=policy", "agent.policy=h_proxy", "partner._target_=lazy_cook.LazyCook",
+                            "partner.params={laziness:0.25}", capsys=capsys)
+    assert summary["partner"] == "LazyCook(laziness=0.25)" and summary["mean"] >= 0
+    assert not LazyCook("cramped_room").has_action_probs
+    with pytest.raises(ValueError, match="defines no action_probs"):
+        load_types([TypeSpec("lazy", "ppo_sp", "lazy_cook.LazyCook")], "cramped_room")
