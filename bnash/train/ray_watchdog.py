@@ -8,9 +8,12 @@ the read end of a pipe whose write end only the driver holds, and marks the sess
 with an environment variable, ``BNASH_RAY_OWNER=<token>``, that all of them inherit.
 
 The watchdog waits until the pipe closes (the driver exited, however it died, or shut Ray down)
-or the driver's pid is gone, then ends every process marked with the token: SIGTERM, then SIGKILL
-after a grace period. The token is new for every session, so no other process is touched, such as
-another Ray session on the same machine.
+or the driver's pid is gone, then ends the session: SIGTERM, then SIGKILL after a grace period. The
+session is every process marked with the token and every process it saw below a marked one while
+the driver lived (Ray's agents rename themselves with ``setproctitle``, which can wipe the
+environment that ``/proc`` shows, so the mark alone misses them). The token is new for every
+session, so no other process is touched: neither another Ray session on the same machine nor
+another child of the driver.
 
 Usage (by ``start_local_ray`` only): ``python -m bnash.train.ray_watchdog TOKEN DRIVER_PID``.
 """
@@ -40,31 +43,64 @@ def _start_time(pid: int) -> str | None:
     return None if fields[0] in ("Z", "X") else fields[19]
 
 
-def session_processes(token: str, exclude: set[int]) -> dict[int, str]:
-    """``{pid: start time}`` of the live processes marked with ``token``."""
-    marker = f"{OWNER_ENV}={token}".encode()
-    found = {}
+def _processes() -> dict[int, tuple[int, str]]:
+    """``{pid: (parent pid, start time)}`` of every live process."""
+    table = {}
     for entry in os.scandir("/proc"):
-        if not entry.name.isdigit() or int(entry.name) in exclude:
-            continue
-        pid = int(entry.name)
-        try:
-            environ = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
-        except OSError:  # gone meanwhile, or not ours to read
-            continue
-        if marker in environ:
-            started = _start_time(pid)
-            if started is not None:
-                found[pid] = started
+        if entry.name.isdigit():
+            try:
+                fields = Path(f"/proc/{entry.name}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if fields[0] not in ("Z", "X"):
+                table[int(entry.name)] = (int(fields[1]), fields[19])
+    return table
+
+
+def _below(roots: set[int], table: dict[int, tuple[int, str]]) -> set[int]:
+    """The pids of ``table`` that descend from one of ``roots``."""
+    children: dict[int, list[int]] = {}
+    for pid, (parent, _) in table.items():
+        children.setdefault(parent, []).append(pid)
+    found: set[int] = set()
+    todo = list(roots)
+    while todo:
+        for child in children.get(todo.pop(), []):
+            if child not in found:
+                found.add(child)
+                todo.append(child)
     return found
 
 
-def end_session(token: str, exclude: set[int], grace_s: float = GRACE_S) -> int:
+def _marked(pids: set[int], token: str) -> set[int]:
+    """Those of ``pids`` whose environment holds the session's token."""
+    marker = f"{OWNER_ENV}={token}".encode()
+    found = set()
+    for pid in pids:
+        try:
+            if marker in Path(f"/proc/{pid}/environ").read_bytes().split(b"\0"):
+                found.add(pid)
+        except OSError:  # gone meanwhile, or not ours to read
+            continue
+    return found
+
+
+def session_processes(token: str, exclude: set[int], seen: dict[int, str] | None = None) -> dict[int, str]:
+    """``{pid: start time}`` of the live processes of the session: those marked with ``token``, those
+    of ``seen`` that still run (same pid and start time), and their descendants."""
+    table = _processes()
+    members = {pid for pid, started in (seen or {}).items() if pid in table and table[pid][1] == started}
+    members |= _marked(set(table) - members, token)
+    members |= _below(members, table)
+    return {pid: table[pid][1] for pid in members - exclude}
+
+
+def end_session(token: str, exclude: set[int], seen: dict[int, str] | None = None, grace_s: float = GRACE_S) -> int:
     """SIGTERM every process of the session, SIGKILL those left after ``grace_s``; repeated so that
     processes spawned meanwhile go too. Returns how many processes were signalled."""
     signalled: set[int] = set()
     for _ in range(1 + ROUNDS):
-        targets = session_processes(token, exclude)
+        targets = session_processes(token, exclude, seen)
         if not targets:
             break
         for pid in targets:
@@ -89,13 +125,18 @@ def watch(token: str, driver_pid: int) -> None:
     """Wait for the end of the driver (or of its session), then end the session's processes."""
     driver_started = _start_time(driver_pid)
     pipe = sys.stdin.fileno()
+    me = os.getpid()
+    seen: dict[int, str] = {}  # the session's processes seen so far, by pid and start time
     while True:
         ready, _, _ = select.select([pipe], [], [], POLL_S)
         if ready and not os.read(pipe, 4096):
             break  # the driver closed the pipe: it exited, or shut its Ray down
         if driver_started is None or _start_time(driver_pid) != driver_started:
             break  # the driver is gone, even if some process it forked still holds the pipe
-    end_session(token, exclude={os.getpid(), driver_pid})
+        table = _processes()
+        ray_processes = _marked(_below({driver_pid}, table) - {me}, token)
+        seen.update({pid: table[pid][1] for pid in ray_processes | _below(ray_processes, table)})
+    end_session(token, exclude={me, driver_pid}, seen=seen)
 
 
 def main(argv: list[str]) -> None:
