@@ -5,6 +5,11 @@ On multirun start it opens the sweep's parent run and exports its id as
 ``BNASH_SWEEP_PARENT_RUN_ID``; every job (in process, or in a Ray task of the bnash Ray launcher,
 which forwards ``BNASH_*`` variables) opens its run as a child of it. Job runs are tagged with
 their overrides, so ``skip_finished=true`` can skip a job whose run already FINISHED.
+
+A re-run with ``skip_finished=true`` continues the same sweep: the parent of the last run of the
+same sweep (its name, its swept params and its other overrides) is reopened, so one sweep stays
+under one parent even if it was killed partway (its stale runs are healed to KILLED first, see
+:func:`bnash.tracking.heal`).
 """
 
 from __future__ import annotations
@@ -15,12 +20,14 @@ import os
 from typing import Any
 
 from hydra.experimental.callback import Callback
+from omegaconf import OmegaConf
 
 from bnash import tracking
 
 PARENT_ENV = "BNASH_SWEEP_PARENT_RUN_ID"
 JOB_KEY_TAG = "sweep_job_key"  # the readable key
 JOB_HASH_TAG = "sweep_job_hash"  # its hash: safe inside an MLflow filter string, whatever the quotes
+SWEEP_HASH_TAG = "sweep_hash"  # a sweep's identity on its parent run: name, swept params, other overrides
 
 
 class MlflowSweepCallback(Callback):
@@ -43,9 +50,15 @@ class MlflowSweepCallback(Callback):
     def on_multirun_start(self, config: Any, **kwargs: Any) -> None:
         name = self.name or os.path.basename(str(config.hydra.sweep.dir))
         params = {"sweep.params": str(dict(config.hydra.sweeper.get("params") or {}))}
-        tracking.configure(self.root)
+        identity = "\n".join([name, params["sweep.params"], job_key(list(config.hydra.overrides.task))])
+        digest = hashlib.sha1(identity.encode()).hexdigest()
+        tracking.configure(self.root)  # heals the runs a killed earlier attempt left RUNNING
+        resume = None
+        if OmegaConf.select(config, "skip_finished", default=False):
+            resume = previous_parent(self.experiment, digest, self.root)
         self.run_id = tracking.open_run(self.experiment, f"sweep/{name}", params=params, root=self.root,
-                                        tags={"kind": "sweep", "sweep_name": name})
+                                        tags={"kind": "sweep", "sweep_name": name, SWEEP_HASH_TAG: digest},
+                                        resume_run_id=resume)
         os.environ[PARENT_ENV] = self.run_id
         # Hydra skips on_multirun_end when a job failed (it re-raises that failure): the parent
         # run is then closed as FAILED when the process exits.
@@ -81,6 +94,12 @@ def parent_run_id() -> str | None:
 def job_tags(job_key: str) -> dict[str, str]:
     """The tags that identify a sweep job's run."""
     return {JOB_KEY_TAG: job_key, JOB_HASH_TAG: hashlib.sha1(job_key.encode()).hexdigest()}
+
+
+def previous_parent(experiment: str, sweep_hash: str, root: str) -> str | None:
+    """The parent run of the latest earlier run of the sweep ``sweep_hash``, if there is one."""
+    runs = tracking.search_runs(experiment, f"tags.kind = 'sweep' and tags.{SWEEP_HASH_TAG} = '{sweep_hash}'", root)
+    return max(runs, key=lambda r: r.info.start_time).info.run_id if runs else None
 
 
 def finished_job(experiment: str, job_key: str, root: str) -> str | None:

@@ -14,6 +14,7 @@ import time
 import urllib.request
 from pathlib import Path
 
+import mlflow
 import pytest
 
 from bnash import tracking
@@ -124,15 +125,63 @@ def test_a_failing_job_is_marked_failed_and_the_others_finish(tmp_path: Path) ->
     assert [r.info.status for r in parents] == ["FAILED"]  # the sweep as a whole failed; nothing left RUNNING
 
 
-def test_skip_finished_skips_jobs_that_already_finished(tmp_path: Path) -> None:
-    root = tmp_path / "mlruns"
-    _sweep(tmp_path, f"tracking.root={root}")
-    tracking.configure(root)
-    first = [r for r in tracking.search_runs("bnash-sweeps", root=root) if r.data.tags.get("kind") == "evaluate"]
-    _sweep(tmp_path, f"tracking.root={root}", "skip_finished=true")
-    again = [r for r in tracking.search_runs("bnash-sweeps", root=root) if r.data.tags.get("kind") == "evaluate"]
-    # (Ray's log forwarding drops lines of short-lived workers, so MLflow is the witness, not stdout.)
-    assert len(first) == len(again) == 3  # no job ran again
-    assert {r.info.run_id: r.info.end_time for r in first} == {r.info.run_id: r.info.end_time for r in again}
-    sweeps_runs = [r for r in tracking.search_runs("bnash-sweeps", root=root) if r.data.tags.get("kind") == "sweep"]
-    assert len(sweeps_runs) == 2  # one parent per sweep
+def test_a_sweep_killed_partway_is_finished_under_the_same_parent_by_skip_finished(tmp_path: Path) -> None:
+    """SIGKILL the sweep's driver while its second job runs; the re-run with skip_finished=true
+    skips the finished job, reruns the killed one, and closes the same parent FINISHED."""
+    from processes import alive, describe, descendants, seconds_until_gone
+
+    root, hold = tmp_path / "mlruns", tmp_path / "hold"
+    hold.touch()
+    jobs = ["agent.policy=random", "partner._target_=user_partner.Holding", f"+partner.params.hold={hold}",
+            "+partner.params.block=false,true", "hydra.launcher.max_concurrent=1", f"tracking.root={root}"]
+    env = {**os.environ, "PYTHONPATH": f"{HERE}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    ray_dir = tempfile.mkdtemp(prefix="bnash_test_", dir="/tmp")
+    cmd = [sys.executable, "-m", "bnash.cli", "evaluate", "+sweep=smoke", "hydra.launcher.num_cpus=2",
+           f"hydra.launcher.temp_dir={ray_dir}", f"hydra.sweep.dir={tmp_path / 'multirun'}",
+           f"+hydra.launcher.runtime_env_vars.PYTHONPATH={HERE}", f"output_dir={tmp_path / 'out'}", *jobs]
+    client = mlflow.MlflowClient(tracking.tracking_uri(root))  # a plain client: reading heals nothing
+
+    def evaluate_runs() -> list:
+        exp = client.get_experiment_by_name("bnash-sweeps")
+        runs = [] if exp is None else client.search_runs([exp.experiment_id])
+        return [r for r in runs if r.data.tags.get("kind") == "evaluate"]
+
+    driver = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 240
+        while sorted(r.info.status for r in evaluate_runs()) != ["FINISHED", "RUNNING"]:
+            assert driver.poll() is None and time.monotonic() < deadline, "the sweep did not reach its second job"
+            time.sleep(0.2)
+        session = descendants(driver.pid)
+        killed_at = time.monotonic()
+        driver.kill()
+        driver.wait()
+        gone_s = seconds_until_gone(session, killed_at, timeout_s=30)
+        assert gone_s <= 10, describe(alive(session))  # the job's Ray worker went too
+    finally:
+        if driver.poll() is None:
+            driver.kill()
+        shutil.rmtree(ray_dir, ignore_errors=True)
+    first = {r.info.run_id: r for r in evaluate_runs()}
+    hold.unlink()
+    _sweep(tmp_path, *jobs, "skip_finished=true")
+
+    exp = client.get_experiment_by_name("bnash-sweeps")
+    runs = client.search_runs([exp.experiment_id])
+    (parent,) = [r for r in runs if r.data.tags.get("kind") == "sweep"]
+    jobs_runs = [r for r in runs if r.data.tags.get("kind") == "evaluate"]
+    assert parent.info.status == "FINISHED"
+    assert {r.data.tags["mlflow.parentRunId"] for r in jobs_runs} == {parent.info.run_id}
+    by_block: dict[str, list[str]] = {}
+    for r in jobs_runs:
+        by_block.setdefault(r.data.params["config.partner.params.block"], []).append(r.info.status)
+    assert by_block["False"] == ["FINISHED"], by_block  # the finished job was skipped, not run again
+    # The killed job's run: closed FAILED by the SIGTERM of the watchdog that ended its worker, or
+    # healed to KILLED by the re-run if the worker died without a chance to close it; then rerun.
+    (killed,) = [r for r in jobs_runs if r.data.params["config.partner.params.block"] == "True" and r.info.run_id in first]
+    assert killed.info.status in ("FAILED", "KILLED")
+    assert "terminated by signal" in killed.data.tags.get(tracking.END_REASON_TAG, "") or (
+        "ended without closing it" in killed.data.tags.get(tracking.HEALED_TAG, ""))
+    assert sorted(by_block["True"]) == sorted(["FINISHED", killed.info.status]), by_block
+    done = next(r for r in first.values() if r.info.status == "FINISHED")
+    assert client.get_run(done.info.run_id).info.end_time == done.info.end_time

@@ -34,3 +34,22 @@ class Exploding(AlwaysInteract):
         if state.timestep[0] >= 5:
             raise RuntimeError("this partner explodes at step 5")
         return super().action_probs(state, seat)
+
+
+class Holding(AlwaysInteract):
+    """With ``block=True``, waits before its first move for as long as the file ``hold`` exists: a
+    sweep job that stays RUNNING until the test lets it go (or kills the sweep)."""
+
+    name = "holding"
+
+    def __init__(self, layout: str, hold: str = "", block: bool = False) -> None:
+        super().__init__(layout)
+        self.hold, self.block = hold, block
+
+    def action_probs(self, state, seat):
+        import os
+        import time
+
+        while self.block and self.hold and os.path.exists(self.hold):
+            time.sleep(0.1)
+        return super().action_probs(state, seat)
