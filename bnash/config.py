@@ -296,7 +296,6 @@ class PlayConfig:
     port: int = 8765  # 0: any free port (the URL is printed)
     data_dir: str = "data"  # the human-data cache the play split goes to (BNASH_DATA_DIR overrides in conf/)
     max_games: int = 8  # concurrent games, one per browser tab
-    agent_threads: int = 2  # threads the agents plan in (2 cores)
-    torch_threads: int = 1  # torch threads per agent thread
+    agent_processes: int = 2  # worker processes the agents plan in (2 cores), besides the server and its recorder
     tile_px: int = 64  # side of a grid cell in the page's frames
     seed: int | None = None  # seeds every game's agent randomness; None: fresh entropy

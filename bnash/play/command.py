@@ -15,7 +15,7 @@ from bnash.config import PlayConfig, PlayerConfig
 from bnash.env.layouts import load_layout
 from bnash.evaluate.harness import AgentSpec
 from bnash.play.server import PlayServer, PlaySettings
-from bnash.policies.base import Policy
+from bnash.play.workers import AgentBuild
 
 MIN_TICK_MS = 10  # below this the page cannot draw every frame
 MAX_PORT = 65535
@@ -57,22 +57,18 @@ def check_play(cfg: PlayConfig) -> PlaySettings:
         raise ValueError(f"human_seat must be 0 (blue, player 0) or 1 (green, player 1), got {cfg.human_seat}")
     if not 0 <= cfg.port <= MAX_PORT:
         raise ValueError(f"port must be in 0..{MAX_PORT} (0: any free port), got {cfg.port}")
-    for key in ("max_games", "agent_threads", "tile_px"):
+    for key in ("max_games", "agent_processes", "tile_px"):
         if getattr(cfg, key) < 1:
             raise ValueError(f"{key} must be a positive integer, got {getattr(cfg, key)}")
-    spec = agent_spec(cfg.agent, cfg.models_root)
-
-    def make_agent() -> Policy:
-        return spec.build(layout.name, cfg.model_seed, cfg.horizon_steps)
-
+    build = AgentBuild(cfg.agent, cfg.models_root, layout.name, cfg.model_seed, cfg.horizon_steps)
     try:
-        make_agent()  # an unknown spec, a missing model or a bad setting stops here, not in a tab
+        build.make()  # an unknown spec, a missing model or a bad setting stops here, not in a tab
     except (ValueError, FileNotFoundError) as err:
-        raise ValueError(f"agent {spec.name!r}: {err}") from err
+        raise ValueError(f"agent {agent_label(cfg.agent)!r}: {err}") from err
     recorded: dict[str, Any] = dataclasses.asdict(cfg.agent) | {"model_seed": cfg.model_seed, "models_root": cfg.models_root}
-    return PlaySettings(layout=layout, make_agent=make_agent, agent_spec=recorded, agent_label=agent_label(cfg.agent),
+    return PlaySettings(layout=layout, build=build, agent_spec=recorded, agent_label=agent_label(cfg.agent),
                         human_seat=cfg.human_seat, horizon_steps=cfg.horizon_steps, tick_ms=cfg.tick_ms,
-                        tile_px=cfg.tile_px, max_games=cfg.max_games, agent_threads=cfg.agent_threads,
+                        tile_px=cfg.tile_px, max_games=cfg.max_games, agent_processes=cfg.agent_processes,
                         data_dir=Path(cfg.data_dir), seed=cfg.seed)
 
 
@@ -80,7 +76,7 @@ def play_command(cfg: PlayConfig, settings: PlaySettings | None = None) -> None:
     """``bnash play``: serve the game on ``cfg.host:cfg.port`` until SIGINT or SIGTERM."""
     if not logging.getLogger().handlers:
         logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    torch.set_num_threads(cfg.torch_threads)
+    torch.set_num_threads(1)  # the server draws frames; the agents plan in workers with a thread each
     settings = check_play(cfg) if settings is None else settings
     server = PlayServer(settings)
 

@@ -1,17 +1,18 @@
-"""One live game of ``bnash play``: a person in one seat, an agent in the other, the simulator
-state, and the game's journal. No web code here: the server (:mod:`bnash.play.server`) calls these
-methods on its timer and sends what they return.
+"""One live game of ``bnash play``: the simulator state, the person's key press, the agent's
+planned action, the frame and the journal. No web code here: the server (:mod:`bnash.play.server`)
+calls these methods on its timer and sends what they return.
 
 A tick, as the server drives it:
 
-1. :meth:`LiveGame.advance` (event loop, microseconds): the person's last key press (STAY if
-   none) and the agent's action, planned beforehand for this very state, make the joint action;
-   the simulator steps and the step is journaled.
-2. :meth:`LiveGame.frame` (frame thread): the new state drawn by ``bnash.env.render.rgb_frame``,
-   as a PNG data URL, so the page shows exactly the frames of bnash's GIFs.
-3. :meth:`LiveGame.think` (agent thread, off the tick's critical path): the agent observes the
-   joint action, then plans its action for the new state. It has the whole tick to do so; the
-   server measures how long it takes.
+1. :meth:`LiveGame.advance` (microseconds): the person's last key press (STAY if none) and the
+   agent's action, planned beforehand for this very state, make the joint action; the simulator
+   steps and the step is journaled.
+2. :meth:`LiveGame.frame`: the new state drawn by ``bnash.env.render.rgb_frame``, as a PNG data
+   URL, so the page shows exactly the frames of bnash's GIFs (about 2 ms, and none when nothing
+   visible changed).
+3. The agent (an :class:`AgentSeat`, in a worker process of its own) observes the joint action,
+   then plans its action for the new state, off the tick's critical path: it has the whole tick.
+   :meth:`LiveGame.apply` takes the plan.
 
 The order (act on the state, observe the joint action, step) is that of
 ``bnash.evaluate.rollout.play_episodes``, so an agent plays here as it does in evaluation.
@@ -42,15 +43,6 @@ PNG_COMPRESS_LEVEL: Final = 1  # ~1.5 ms for a 320x256 frame, ~5 KB; higher leve
 SEAT_COLOURS: Final = ("blue", "green")  # bnash.env.render.PLAYER_RGB: player 0 blue, player 1 green
 
 
-@dataclass
-class TickTiming:
-    """What the server measured of one tick, in milliseconds."""
-
-    lateness_ms: float  # when the tick's state went out, after its scheduled time
-    agent_ms: float | None = None  # wall-clock of the agent's observe + act for this state
-    agent_cpu_ms: float | None = None  # the same in the agent thread's CPU time (excludes waiting for a core)
-
-
 def agent_view(agent: Policy) -> dict[str, Any]:
     """What the agent thinks, for the page: the belief over types, the type it plans with, and the
     number of equilibria and Pareto-optimal ones in its last game; ``{"kind": "policy"}`` for an
@@ -71,38 +63,66 @@ def agent_view(agent: Policy) -> dict[str, Any]:
     }
 
 
+@dataclass(frozen=True)
+class Plan:
+    """The agent's next action and what it thought, with how long it took (milliseconds)."""
+
+    action: int
+    view: dict[str, Any]
+    agent_ms: float  # wall-clock of observe + act
+    agent_cpu_ms: float  # the same in CPU time (the rest was waiting for a core)
+
+
+class AgentSeat:
+    """An agent in one seat of one game, with its own random generator."""
+
+    def __init__(self, agent: Policy, seat: int, horizon_steps: int, rng: np.random.Generator) -> None:
+        self.agent, self.seat, self.horizon_steps, self.rng = agent, seat, horizon_steps, rng
+
+    def begin(self, state: BatchState) -> Plan:
+        self.agent.reset()
+        return self.plan(None, None, state)
+
+    def plan(self, previous: BatchState | None, joint: np.ndarray | None, state: BatchState) -> Plan:
+        """Observe ``joint`` ``(1, 2)`` taken from ``previous``, then act on ``state`` (STAY once
+        the game is over)."""
+        wall, cpu = time.perf_counter(), time.process_time()
+        if previous is not None and joint is not None:
+            self.agent.observe(previous, joint, self.seat)
+        action = C.STAY
+        if int(state.timestep[0]) < self.horizon_steps:
+            action = int(self.agent.act(state, self.seat, self.rng)[0])
+        return Plan(action, agent_view(self.agent), (time.perf_counter() - wall) * 1e3, (time.process_time() - cpu) * 1e3)
+
+
 @dataclass
 class LiveGame:
-    """One game. ``advance`` runs on the event loop; ``begin``, ``think`` and ``frame`` in threads,
-    never two of them at once for the same game (the server awaits each before the next tick).
+    """One game, driven by one task of the server (never two methods at once).
 
     Attributes:
-        layout, agent, human_seat, horizon_steps, tick_ms: the game's settings.
-        agent_spec: the agent's config as recorded with the trial.
+        layout, human_seat, horizon_steps, tick_ms: the game's settings.
+        agent_spec: the agent's config, recorded with the trial.
         participant: the participant id the page gave (``workerid_num``), -1 if none.
         journal: where the steps go as they happen (None: not recorded).
     """
 
     layout: Layout
-    agent: Policy
     agent_spec: dict[str, Any]
     human_seat: int
     horizon_steps: int
     tick_ms: int
-    rng: np.random.Generator
     participant: int = -1
     tile_px: int = 64
     journal: JournalWriter | None = None
     uid: str = field(default_factory=lambda: time.strftime("%Y%m%d-%H%M%S-") + uuid.uuid4().hex[:8])
     state: BatchState = field(init=False)
+    previous: BatchState | None = field(init=False, default=None)
     score: int = 0
     last_joint: tuple[int, int] | None = None
     ignored_messages: int = 0
+    plan: Plan | None = None
     _pressed: int | None = None
-    _robot_action: int = C.STAY
-    _previous: BatchState | None = None
     _last_frame_key: bytes | None = None
-    _timing: TickTiming | None = None
 
     def __post_init__(self) -> None:
         if self.human_seat not in (0, 1):
@@ -114,11 +134,6 @@ class LiveGame:
     @property
     def t(self) -> int:
         return int(self.state.timestep[0])
-
-    @property
-    def timing(self) -> TickTiming | None:
-        """How long the agent took to plan the action it plays next."""
-        return self._timing
 
     @property
     def done(self) -> bool:
@@ -142,48 +157,35 @@ class LiveGame:
         self._pressed = action
 
     # --- the tick ---
-    def begin(self) -> None:
-        """Reset the agent and plan its first action (thread)."""
-        self.agent.reset()
-        self._think_timed(None)
+    def apply(self, plan: Plan) -> None:
+        """The agent's plan for the current state: its action at the next tick."""
+        self.plan = plan
 
     def advance(self, lateness_ms: float) -> None:
         """Step the game with the person's press (STAY if none) and the agent's planned action."""
         pressed, self._pressed = self._pressed, None
         human = C.STAY if pressed is None else pressed
+        robot = C.STAY if self.plan is None else self.plan.action
         joint = [0, 0]
-        joint[self.human_seat], joint[self.agent_seat] = human, self._robot_action
+        joint[self.human_seat], joint[self.agent_seat] = human, robot
         before = self.state
         result = step(before, np.array([joint]))
-        self.state, self._previous = result.state, before
+        self.state, self.previous = result.state, before
         self.score += int(result.sparse_reward.sum())
         self.last_joint = (joint[0], joint[1])
         if self.journal is not None:
-            timing = self._timing
-            view = agent_view(self.agent)
+            plan = self.plan
             self.journal.step({
                 "t": int(before.timestep[0]), "state": before.data[0].tolist(), "joint_action": joint,
                 "next_state": self.state.data[0].tolist(), "sparse_reward": result.sparse_reward[0].tolist(),
                 "shaped_reward": result.shaped_reward[0].tolist(), "unix_ms": int(time.time() * 1000),
                 "human_pressed": pressed is not None, "lateness_ms": round(lateness_ms, 3),
-                "agent_ms": None if timing is None or timing.agent_ms is None else round(timing.agent_ms, 3),
-                "belief": view.get("belief"),
+                "agent_ms": None if plan is None else round(plan.agent_ms, 3),
+                "belief": None if plan is None else plan.view.get("belief"),
             })
 
-    def think(self) -> None:
-        """The agent observes the last joint action and plans for the new state (thread)."""
-        self._think_timed(self.last_joint)
-
-    def _think_timed(self, joint: tuple[int, int] | None) -> None:
-        wall, cpu = time.perf_counter(), time.thread_time()
-        if joint is not None and self._previous is not None:
-            self.agent.observe(self._previous, np.array([joint]), self.agent_seat)
-        if not self.done:
-            self._robot_action = int(self.agent.act(self.state, self.agent_seat, self.rng)[0])
-        self._timing = TickTiming(0.0, (time.perf_counter() - wall) * 1e3, (time.thread_time() - cpu) * 1e3)
-
     def frame(self) -> str | None:
-        """The state as a PNG data URL, or None if it looks as the last frame did (thread)."""
+        """The state as a PNG data URL, or None if it looks as the last frame did."""
         row = self.state.data[0].copy()
         row[TIMESTEP] = 0  # the picture does not show the clock
         key = row.tobytes()
@@ -204,10 +206,11 @@ class LiveGame:
         }
 
     def agent_message(self) -> dict[str, Any]:
-        timing = self._timing
-        return {"type": "agent", "t": self.t, **agent_view(self.agent),
-                "agent_ms": None if timing is None else round(timing.agent_ms or 0.0, 3),
-                "agent_cpu_ms": None if timing is None else round(timing.agent_cpu_ms or 0.0, 3)}
+        plan = self.plan
+        if plan is None:
+            return {"type": "agent", "t": self.t, "kind": "policy", "agent_ms": None, "agent_cpu_ms": None}
+        return {"type": "agent", "t": self.t, **plan.view, "agent_ms": round(plan.agent_ms, 3),
+                "agent_cpu_ms": round(plan.agent_cpu_ms, 3)}
 
     def public_view(self) -> dict[str, Any]:
         """The game as ``/api/games`` lists it: who plays, where everyone is, the score."""
@@ -216,3 +219,18 @@ class LiveGame:
                    for p in s["players"]]
         return {"uid": self.uid, "participant": self.participant, "t": self.t, "score": self.score,
                 "human_seat": self.human_seat, "players": players, "agent": self.agent_spec.get("name")}
+
+
+def play_locally(game: LiveGame, seat: AgentSeat, human: Policy, rng: np.random.Generator) -> None:
+    """Play ``game`` to its end in this process, without timer or server: ``human`` presses the
+    keys, ``seat`` plans between steps (tests, and recording games offline)."""
+    game.apply(seat.begin(game.state))
+    human.reset()
+    while not game.done:
+        action = int(human.act(game.state, game.human_seat, rng)[0])
+        if action != C.STAY:
+            game.press(action)
+        game.advance(lateness_ms=0.0)
+        assert game.previous is not None and game.last_joint is not None
+        human.observe(game.previous, np.array([game.last_joint]), game.human_seat)
+        game.apply(seat.plan(game.previous, np.array([game.last_joint]), game.state))

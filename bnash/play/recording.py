@@ -323,7 +323,7 @@ def finalize_journal(data_dir: str | Path, path: Path, ended: str | None = None)
     journal = read_journal(path)
     layout = load_layout(journal.header["layout"])
     ended = journal.end["ended"] if journal.end else (ended or "recovered")
-    done = path.parent / "done" / path.name
+    done = path if path.parent.name == "done" else path.parent / "done" / path.name
     done.parent.mkdir(parents=True, exist_ok=True)
     result = None
     if journal.steps:
@@ -331,7 +331,8 @@ def finalize_journal(data_dir: str | Path, path: Path, ended: str | None = None)
         folder.mkdir(parents=True, exist_ok=True)
         with _finalize_lock, FileLock(str(folder / ".play.lock"), timeout=120):
             result = _add_game(data_dir, layout, journal, ended)
-    shutil.move(str(path), str(done))
+    if done != path:
+        shutil.move(str(path), str(done))
     Path(str(path) + ".lock").unlink(missing_ok=True)
     return result
 

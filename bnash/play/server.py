@@ -18,10 +18,11 @@ chosen type, equilibria, its compute time), ``end`` (the score and where the tri
 ``error``. A tab that closes ends its game, and the game's trial is kept.
 
 Timing. Ticks are scheduled at ``start + n * tick`` on the event loop's monotonic clock. The
-agent plans its action for a state during the tick before it is needed, in a thread pool
-(:mod:`bnash.play.game`), so a tick only steps the simulator and sends a frame; a tick whose agent
-is still planning waits for it and is late by that much. A tick more than one tick late moves the
-schedule on instead of bunching the ticks that follow.
+agent plans its action for a state during the tick before it is needed, in a worker process
+(:mod:`bnash.play.workers`), so a tick only steps the simulator, draws the frame and sends it; a
+tick whose agent is still planning waits for it and is late by that much. A tick more than one
+tick late moves the schedule on instead of bunching the ticks that follow. Finished games are
+written by another worker, so recording never delays a tick either.
 """
 
 from __future__ import annotations
@@ -31,10 +32,8 @@ import contextlib
 import json
 import logging
 import signal
-import sys
 from collections import deque
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
@@ -45,15 +44,14 @@ from aiohttp import WSMsgType, web
 from bnash.env import constants as C
 from bnash.env.layouts import Layout
 from bnash.play.game import SEAT_COLOURS, LiveGame
-from bnash.play.recording import FinalizedGame, JournalWriter, finalize_journal, journal_dir, recover_journals
-from bnash.policies.base import Policy
+from bnash.play.recording import FinalizedGame, JournalWriter, journal_dir
+from bnash.play.workers import AgentBuild, WorkerError, WorkerPool
 
 log = logging.getLogger("bnash.play")
 
 STATIC_DIR: Final = Path(__file__).resolve().parent / "static"
 STATS_WINDOW_TICKS: Final = 20_000  # /api/stats summarises this many recent ticks
 HEARTBEAT_S: Final = 5.0  # websocket ping period: a vanished tab is noticed within about two
-SWITCH_INTERVAL_S: Final = 0.001  # the GIL's switch interval: the event loop waits at most this for a thread
 MAX_MESSAGE_BYTES: Final = 4096  # a page never sends more; a larger message is dropped as malformed
 ACTIONS_BY_NAME: Final = {name: i for i, name in enumerate(C.ACTION_NAMES)}
 
@@ -63,7 +61,7 @@ class PlaySettings:
     """What the server needs, typed (the command builds it from ``PlayConfig``)."""
 
     layout: Layout
-    make_agent: Callable[[], Policy]  # a fresh agent for each game
+    build: AgentBuild  # how a worker builds each game's agent
     agent_spec: dict[str, Any]  # recorded with every trial
     agent_label: str
     human_seat: int = 0
@@ -71,7 +69,7 @@ class PlaySettings:
     tick_ms: int = 150
     tile_px: int = 64
     max_games: int = 8
-    agent_threads: int = 2
+    agent_processes: int = 2
     data_dir: Path = Path("data")
     seed: int | None = None
 
@@ -85,6 +83,7 @@ class ServerStats:
     ignored_messages: int = 0
     overruns: int = 0  # ticks more than one tick late (the schedule moved on)
     agent_late_ticks: int = 0  # ticks that waited for the agent's plan
+    errors: int = 0  # games ended by a failed worker
     lateness_ms: deque[float] = field(default_factory=lambda: deque(maxlen=STATS_WINDOW_TICKS))
     agent_ms: deque[float] = field(default_factory=lambda: deque(maxlen=STATS_WINDOW_TICKS))
     agent_cpu_ms: deque[float] = field(default_factory=lambda: deque(maxlen=STATS_WINDOW_TICKS))
@@ -99,7 +98,7 @@ class ServerStats:
 
         return {"games_started": self.games_started, "games_finished": self.games_finished,
                 "ignored_messages": self.ignored_messages, "overruns": self.overruns,
-                "agent_late_ticks": self.agent_late_ticks, "ticks": len(self.lateness_ms),
+                "agent_late_ticks": self.agent_late_ticks, "errors": self.errors, "ticks": len(self.lateness_ms),
                 "lateness_ms": pct(self.lateness_ms), "agent_ms": pct(self.agent_ms), "agent_cpu_ms": pct(self.agent_cpu_ms)}
 
 
@@ -112,11 +111,13 @@ class PlayServer:
         self.games: dict[str, LiveGame] = {}
         self._stops: dict[str, asyncio.Event] = {}
         self._tasks: set[asyncio.Task[None]] = set()
-        # Agents plan in these threads; frames are drawn in their own thread so that a frame never
-        # queues behind another game's planning.
-        self._agent_pool = ThreadPoolExecutor(settings.agent_threads, thread_name_prefix="bnash-play-agent")
-        self._frame_pool = ThreadPoolExecutor(1, thread_name_prefix="bnash-play-frame")
+        self._workers: WorkerPool | None = None  # started by serve(), in its event loop
         self._seeds = np.random.SeedSequence(settings.seed)
+
+    @property
+    def workers(self) -> WorkerPool:
+        assert self._workers is not None, "the workers start with serve()"
+        return self._workers
 
     # --- the app ---
     def app(self) -> web.Application:
@@ -211,11 +212,8 @@ class PlayServer:
             if participant is not None:
                 log.warning("ignored a participant id that is not an integer: %.100r", participant)
             participant = -1
-        loop = asyncio.get_running_loop()
-        agent = await loop.run_in_executor(self._agent_pool, s.make_agent)
-        rng = np.random.default_rng(self._seeds.spawn(1)[0])
-        game = LiveGame(s.layout, agent, s.agent_spec, s.human_seat, s.horizon_steps, s.tick_ms, rng,
-                        participant=participant, tile_px=s.tile_px)
+        game = LiveGame(s.layout, s.agent_spec, s.human_seat, s.horizon_steps, s.tick_ms, participant=participant,
+                        tile_px=s.tile_px)
         game.journal = JournalWriter(journal_dir(s.data_dir) / f"{game.uid}.jsonl", game.header())
         self.games[game.uid] = game
         self._stops[game.uid] = asyncio.Event()
@@ -235,10 +233,10 @@ class PlayServer:
         stop = self._stops[game.uid]
         tick_s = game.tick_ms / 1000.0
         ended = "finished"
+        seed = int(self._seeds.spawn(1)[0].generate_state(1)[0])
         try:
-            await loop.run_in_executor(self._agent_pool, game.begin)
-            frame = await loop.run_in_executor(self._frame_pool, game.frame)
-            await ws.send_json(game.state_message(frame, 0.0))
+            game.apply(await self.workers.new_game(game.uid, game.agent_seat, seed, game.state.data[0].tolist()))
+            await ws.send_json(game.state_message(game.frame(), 0.0))
             await ws.send_json(game.agent_message())
             start, n = loop.time(), 0
             while not game.done:
@@ -250,24 +248,32 @@ class PlayServer:
                     ended = "disconnected" if ws.closed else "server_stopped"
                     break
                 game.advance(lateness_ms=(loop.time() - deadline) * 1e3)
-                frame = await loop.run_in_executor(self._frame_pool, game.frame)
-                thinking = loop.run_in_executor(self._agent_pool, game.think)
+                assert game.previous is not None and game.last_joint is not None
+                thinking = asyncio.ensure_future(self.workers.plan(
+                    game.uid, game.previous.data[0].tolist(), game.last_joint, game.state.data[0].tolist()))
+                frame = game.frame()  # here, not in a thread: no hand-over on the tick's critical path
                 lateness = loop.time() - deadline
                 await ws.send_json(game.state_message(frame, lateness * 1e3))
                 self.stats.lateness_ms.append(lateness * 1e3)
                 if lateness > tick_s:
                     self.stats.overruns += 1
                     start += lateness  # the schedule moves on: no burst of catch-up ticks
-                await thinking  # the agent's plan for the new state
+                game.apply(await thinking)  # the agent's plan for the new state
                 if loop.time() > start + (n + 1) * tick_s:
                     self.stats.agent_late_ticks += 1  # it overran the tick: the next one is late
                 self._record_agent_time(game)
                 await ws.send_json(game.agent_message())
+        except WorkerError as err:
+            ended = "server_stopped"
+            self.stats.errors += 1
+            log.error("game %s: its agent failed; the game ends and is kept\n%s", game.uid, err)
         except (ConnectionResetError, RuntimeError) as err:  # aiohttp raises these for a socket that closed mid-send
             ended = "disconnected"
             log.info("game %s: connection lost (%s)", game.uid, err)
         finally:
-            finalized = await loop.run_in_executor(self._agent_pool, self._finish, game, ended)
+            with contextlib.suppress(WorkerError):
+                await self.workers.end_game(game.uid)
+            finalized = await self._finish(game, ended)
             self.games.pop(game.uid, None)
             self._stops.pop(game.uid, None)
             self.stats.games_finished += 1
@@ -276,22 +282,21 @@ class PlayServer:
                 await ws.send_json(self._end_message(game, ended, finalized))
 
     def _record_agent_time(self, game: LiveGame) -> None:
-        timing = game.timing
-        if timing is not None and timing.agent_ms is not None and timing.agent_cpu_ms is not None:
-            self.stats.agent_ms.append(timing.agent_ms)
-            self.stats.agent_cpu_ms.append(timing.agent_cpu_ms)
+        if game.plan is not None:
+            self.stats.agent_ms.append(game.plan.agent_ms)
+            self.stats.agent_cpu_ms.append(game.plan.agent_cpu_ms)
 
-    def _finish(self, game: LiveGame, ended: str) -> FinalizedGame | None:
-        """Close the journal and add the game to the play split (thread); the journal stays for
-        recovery if that fails."""
+    async def _finish(self, game: LiveGame, ended: str) -> FinalizedGame | None:
+        """Close the journal and add the game to the play split (in the recorder worker); the
+        journal stays for recovery if that fails."""
         if game.journal is None:
             return None
         game.journal.close(ended, steps=game.t, score=game.score)
         try:
-            finalized = finalize_journal(self.settings.data_dir, game.journal.path)
-        except Exception:
-            log.exception("game %s: could not add the game to the play split; its journal %s is kept", game.uid,
-                          game.journal.path)
+            finalized: FinalizedGame | None = await self.workers.record(self.settings.data_dir, game.journal.path)
+        except WorkerError as err:
+            log.error("game %s: could not add the game to the play split; its journal %s is kept\n%s", game.uid,
+                      game.journal.path, err)
             return None
         log.info("game %s %s after %d steps, score %d%s", game.uid, ended, game.t, game.score,
                  f": play game {finalized.game} of {finalized.layout}" if finalized else " (no step: not recorded)")
@@ -309,32 +314,33 @@ class PlayServer:
             await asyncio.gather(*self._tasks, return_exceptions=True)
 
     def close(self) -> None:
-        self._agent_pool.shutdown(wait=True)
-        self._frame_pool.shutdown(wait=True)
+        if self._workers is not None:
+            self._workers.close()
 
     # --- running it ---
     async def serve(self, host: str, port: int, ready: Callable[[str], None] | None = None) -> None:
         """Serve until SIGINT or SIGTERM, then end every game (keeping its trial) and return."""
-        sys.setswitchinterval(SWITCH_INTERVAL_S)
-        recovered = await asyncio.get_running_loop().run_in_executor(self._agent_pool, recover_journals, self.settings.data_dir)
-        for g in recovered:
-            log.info("recovered an unfinished game of a previous server: play game %d of %s (%d steps)", g.game, g.layout,
-                     g.steps)
-        runner = web.AppRunner(self.app(), handle_signals=False, access_log=None)
-        await runner.setup()
-        site = web.TCPSite(runner, host, port)
-        await site.start()
-        bound = runner.addresses[0][1] if runner.addresses else port
-        url = f"http://{host}:{bound}/"
-        if ready is not None:
-            ready(url)
-        done = asyncio.Event()
-        loop = asyncio.get_running_loop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, done.set)
+        self._workers = WorkerPool(self.settings.build, self.settings.agent_processes)
         try:
-            await done.wait()
+            await self._workers.ready()
+            for g in await self._workers.recover(self.settings.data_dir):
+                log.info("recovered an unfinished game of a previous server: play game %d of %s (%d steps)", g.game,
+                         g.layout, g.steps)
+            runner = web.AppRunner(self.app(), handle_signals=False, access_log=None)
+            await runner.setup()
+            site = web.TCPSite(runner, host, port)
+            await site.start()
+            bound = runner.addresses[0][1] if runner.addresses else port
+            if ready is not None:
+                ready(f"http://{host}:{bound}/")
+            done = asyncio.Event()
+            loop = asyncio.get_running_loop()
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.add_signal_handler(sig, done.set)
+            try:
+                await done.wait()
+            finally:
+                log.info("stopping: ending %d live game(s)", len(self.games))
+                await runner.cleanup()  # runs _on_shutdown: every game ends and is recorded
         finally:
-            log.info("stopping: ending %d live game(s)", len(self.games))
-            await runner.cleanup()  # runs _on_shutdown: every game ends and is recorded
             self.close()

@@ -1,0 +1,198 @@
+"""The server's worker processes: the agents plan in them, and finished games are recorded by one.
+
+Why processes and not threads: on a shared 2-core machine the OS preempts a thread that is
+planning while it holds the GIL, and the server's event loop then waits for that thread to run
+again before its next tick: measured here, ticks went late by hundreds of milliseconds. In
+processes of their own the agents never stall the timer, and two of them use both cores.
+
+Each game's agent lives in one worker for the whole game (its belief is state). Requests go down a
+pipe and replies come back in order; the event loop reads them when the pipe is readable, so no
+thread waits on a worker. The workers start with ``spawn``: they import bnash afresh, with one
+torch thread each, and build their agents from the picklable :class:`AgentBuild`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import multiprocessing
+import multiprocessing.connection
+import traceback
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bnash.config import PlayerConfig
+from bnash.env.layouts import load_layout
+from bnash.env.state import BatchState
+from bnash.play.game import AgentSeat, Plan
+from bnash.policies.base import Policy
+
+
+class WorkerError(RuntimeError):
+    """A worker failed a request; the message holds its traceback."""
+
+
+@dataclass(frozen=True)
+class AgentBuild:
+    """How a worker builds a game's agent: the agent's config and where its models are."""
+
+    player: PlayerConfig
+    models_root: str | None
+    layout: str
+    model_seed: int
+    horizon_steps: int
+
+    def make(self) -> Policy:
+        from bnash.play.command import agent_spec  # the one builder of the command, also in the workers
+
+        return agent_spec(self.player, self.models_root).build(self.layout, self.model_seed, self.horizon_steps)
+
+
+def _serve(conn: multiprocessing.connection.Connection, build: AgentBuild) -> None:
+    """A worker's loop: one request at a time, one reply each, until the pipe closes."""
+    import signal
+
+    import torch
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the server's: it ends the games, then the workers
+
+    from bnash.play.recording import finalize_journal, recover_journals
+
+    torch.set_num_threads(1)
+    layout = load_layout(build.layout)
+    seats: dict[str, AgentSeat] = {}
+    while True:
+        try:
+            kind, key, payload = conn.recv()
+        except EOFError:
+            return
+        try:
+            if kind == "new":
+                seat, seed = payload
+                seats[key] = AgentSeat(build.make(), seat, build.horizon_steps, np.random.default_rng(seed))
+                reply: Any = None
+            elif kind == "begin":
+                reply = seats[key].begin(BatchState(layout, np.array([payload], dtype=np.int32)))
+            elif kind == "plan":
+                previous, joint, row = payload
+                reply = seats[key].plan(BatchState(layout, np.array([previous], dtype=np.int32)), np.array([joint]),
+                                        BatchState(layout, np.array([row], dtype=np.int32)))
+            elif kind == "end":
+                seats.pop(key, None)
+                reply = None
+            elif kind == "finalize":
+                data_dir, path = payload
+                reply = finalize_journal(data_dir, Path(path))
+            elif kind == "recover":
+                reply = recover_journals(payload)
+            elif kind == "ping":
+                reply = "pong"
+            else:
+                raise ValueError(f"unknown request {kind!r}")
+            conn.send(("ok", reply))
+        except Exception:
+            conn.send(("error", traceback.format_exc()))
+
+
+class Worker:
+    """One worker process and the replies it owes, oldest first."""
+
+    def __init__(self, build: AgentBuild, name: str) -> None:
+        ctx = multiprocessing.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self.process = ctx.Process(target=_serve, args=(child, build), name=name, daemon=True)
+        self.process.start()
+        child.close()
+        self._waiting: deque[asyncio.Future[Any]] = deque()
+        self._loop: asyncio.AbstractEventLoop | None = None
+
+    def _readable(self) -> None:
+        # Replies are small (well under the pipe's atomic write size): a readable pipe holds a whole one.
+        while self._conn.poll():
+            try:
+                status, value = self._conn.recv()
+            except EOFError:
+                self._fail(WorkerError(f"worker {self.process.name} exited (code {self.process.exitcode})"))
+                return
+            future = self._waiting.popleft()
+            if not future.done():
+                if status == "ok":
+                    future.set_result(value)
+                else:
+                    future.set_exception(WorkerError(value))
+
+    def _fail(self, err: Exception) -> None:
+        assert self._loop is not None
+        self._loop.remove_reader(self._conn.fileno())
+        while self._waiting:
+            future = self._waiting.popleft()
+            if not future.done():
+                future.set_exception(err)
+
+    async def call(self, kind: str, key: str = "", payload: Any = None) -> Any:
+        """Send one request and wait for its reply."""
+        loop = asyncio.get_running_loop()
+        if self._loop is None:
+            self._loop = loop
+            loop.add_reader(self._conn.fileno(), self._readable)
+        if not self.process.is_alive():
+            raise WorkerError(f"worker {self.process.name} is not running (exit code {self.process.exitcode})")
+        future: asyncio.Future[Any] = loop.create_future()
+        self._waiting.append(future)
+        self._conn.send((kind, key, payload))
+        return await future
+
+    def close(self) -> None:
+        if self._loop is not None:
+            self._loop.remove_reader(self._conn.fileno())
+        self._conn.close()  # the worker's recv ends with EOFError and it returns
+        self.process.join(timeout=10)
+        if self.process.is_alive():
+            self.process.terminate()
+            self.process.join(timeout=5)
+
+
+class WorkerPool:
+    """``agent_processes`` workers for the agents, each game placed on the least busy, and one more
+    that records finished games (so that writing a trial never delays a tick)."""
+
+    def __init__(self, build: AgentBuild, agent_processes: int) -> None:
+        self.agents = [Worker(build, f"bnash-play-agent-{i}") for i in range(agent_processes)]
+        self.recorder = Worker(build, "bnash-play-recorder")
+        self._games: dict[str, Worker] = {}
+
+    async def ready(self) -> None:
+        await asyncio.gather(*(w.call("ping") for w in [*self.agents, self.recorder]))
+
+    async def new_game(self, uid: str, seat: int, seed: int, row: list[int]) -> Plan:
+        """Build the game's agent in the worker with the fewest games and plan its first action."""
+        counts = {id(w): 0 for w in self.agents}
+        for w in self._games.values():
+            counts[id(w)] += 1
+        worker = min(self.agents, key=lambda w: counts[id(w)])
+        self._games[uid] = worker
+        await worker.call("new", uid, (seat, seed))
+        plan: Plan = await worker.call("begin", uid, row)
+        return plan
+
+    async def plan(self, uid: str, previous: list[int], joint: tuple[int, int], row: list[int]) -> Plan:
+        plan: Plan = await self._games[uid].call("plan", uid, (previous, joint, row))
+        return plan
+
+    async def end_game(self, uid: str) -> None:
+        worker = self._games.pop(uid, None)
+        if worker is not None:
+            await worker.call("end", uid)
+
+    async def record(self, data_dir: Path, journal: Path) -> Any:
+        return await self.recorder.call("finalize", "", (str(data_dir), str(journal)))
+
+    async def recover(self, data_dir: Path) -> Any:
+        return await self.recorder.call("recover", "", str(data_dir))
+
+    def close(self) -> None:
+        for w in [*self.agents, self.recorder]:
+            w.close()
