@@ -128,17 +128,17 @@ def test_a_failing_job_is_marked_failed_and_the_others_finish(tmp_path: Path) ->
 def test_a_sweep_killed_partway_is_finished_under_the_same_parent_by_skip_finished(tmp_path: Path) -> None:
     """SIGKILL the sweep's driver while its second job runs; the re-run with skip_finished=true
     skips the finished job, reruns the killed one, and closes the same parent FINISHED."""
-    from processes import alive, describe, descendants, seconds_until_gone
+    from processes import alive, descendants, describe, seconds_until_gone
 
     root, hold = tmp_path / "mlruns", tmp_path / "hold"
     hold.touch()
     jobs = ["agent.policy=random", "partner._target_=user_partner.Holding", f"+partner.params.hold={hold}",
-            "+partner.params.block=false,true", "hydra.launcher.max_concurrent=1", f"tracking.root={root}"]
+            "+partner.params.block=false,true", f"tracking.root={root}", f"output_dir={tmp_path / 'out'}"]
     env = {**os.environ, "PYTHONPATH": f"{HERE}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
     ray_dir = tempfile.mkdtemp(prefix="bnash_test_", dir="/tmp")
-    cmd = [sys.executable, "-m", "bnash.cli", "evaluate", "+sweep=smoke", "hydra.launcher.num_cpus=2",
-           f"hydra.launcher.temp_dir={ray_dir}", f"hydra.sweep.dir={tmp_path / 'multirun'}",
-           f"+hydra.launcher.runtime_env_vars.PYTHONPATH={HERE}", f"output_dir={tmp_path / 'out'}", *jobs]
+    sweep = [sys.executable, "-m", "bnash.cli", "evaluate", "+sweep=smoke", f"hydra.sweep.dir={tmp_path / 'multirun'}"]
+    cmd = [*sweep, "hydra.launcher.num_cpus=2", "hydra.launcher.max_concurrent=1", f"hydra.launcher.temp_dir={ray_dir}",
+           f"+hydra.launcher.runtime_env_vars.PYTHONPATH={HERE}", *jobs]
     client = mlflow.MlflowClient(tracking.tracking_uri(root))  # a plain client: reading heals nothing
 
     def evaluate_runs() -> list:
@@ -164,7 +164,10 @@ def test_a_sweep_killed_partway_is_finished_under_the_same_parent_by_skip_finish
         shutil.rmtree(ray_dir, ignore_errors=True)
     first = {r.info.run_id: r for r in evaluate_runs()}
     hold.unlink()
-    _sweep(tmp_path, *jobs, "skip_finished=true")
+    # The re-run on Hydra's in-process launcher: a job's identity is its task overrides, not where it runs.
+    rerun = subprocess.run([*sweep, "hydra/launcher=basic", *jobs, "skip_finished=true"], env=env, capture_output=True,
+                           text=True, timeout=300)
+    assert rerun.returncode == 0, rerun.stdout[-3000:] + rerun.stderr[-3000:]
 
     exp = client.get_experiment_by_name("bnash-sweeps")
     runs = client.search_runs([exp.experiment_id])

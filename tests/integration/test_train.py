@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import gymnasium as gym
@@ -76,17 +75,7 @@ def test_one_iteration_of_train_sp_logs_a_run_and_exports_a_loadable_policy(loca
     assert (tmp_path / "run" / "learning_curve.png").stat().st_size > 1000
 
 
-def test_resume_continues_from_the_checkpoint(local_ray, tmp_path: Path) -> None:
-    common = [*TINY, f"tracking.root={tmp_path / 'mlruns'}", f"run_dir={tmp_path / 'run'}", f"hydra.run.dir={tmp_path / 'h'}"]
-    main(["train", "sp", *common])
-    first = json.loads((tmp_path / "run" / "progress.json").read_text())
-    main(["train", "sp", *[a for a in common if not a.startswith("train.total_env_steps")],
-          "train.total_env_steps=800", "resume=true"])
-    second = json.loads((tmp_path / "run" / "progress.json").read_text())
-    assert first["iteration"] == 1 and second["iteration"] == 2  # one more iteration, not two from scratch
-    assert second["env_steps"] == 800 and len(second["history"]) == 2
-    runs = _runs(tmp_path / "mlruns")
-    assert len(runs) == 1 and runs[0].info.status == "FINISHED"  # the resumed run is the same MLflow run
+# Resume (after a SIGKILL, with checkpoint hashes, each step logged once): tests/integration/test_faults.py.
 
 
 def test_population_trains_every_member_as_a_child_run(local_ray, tmp_path: Path, sp_policy_file: Path) -> None:
