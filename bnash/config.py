@@ -41,7 +41,7 @@ class EnvConfig:
 
     layout: str = "cramped_room"  # a layout name (2019 aliases accepted) or a .layout path
     horizon_steps: int = 400  # steps per episode, as in the 2019 study
-    observation: str = "features"  # "features" (compact vector, MLP) or "grid" (lossless planes, CNN)
+    observation: str = "features"  # features (compact, MLP), grid (lossless planes, CNN), featurize_2019 (MLP)
     shuffle_positions: bool = True  # swap the two seats with probability 0.5 per episode
 
     def check(self, key: str = "env") -> None:
@@ -92,6 +92,9 @@ class PartnerConfig:
     kind: str = "self_play"  # "self_play" or "fixed"
     policy: str | None = None  # policy file of the fixed partner (None with noop_prob 1: always STAY)
     noop_prob: float = 0.0  # probability the partner takes STAY instead of its own action
+    # Carroll et al.'s PPO_BC schedule: [[env_steps, share], ...], piecewise linear, the share of
+    # episodes played with the partner (the rest are self-play); empty: the partner in every episode.
+    share_schedule: list[Any] = field(default_factory=list)
 
 
 @dataclass
@@ -202,7 +205,7 @@ class PlayerConfig:
     types: list[Any] = field(default_factory=lambda: ["ppo_sp", "ppo_noop0.75"])  # Bayes-Nash type set
     bayes_nash: BayesNashSettings = field(default_factory=BayesNashSettings)  # k, H, ρ, ε, ...
     _target_: str | None = None  # a user's Policy class by import path: the plug-in point
-    params: dict[str, Any] = field(default_factory=dict)  # keyword arguments for _target_
+    params: Any = None  # keyword arguments for _target_, e.g. partner.params={bias:0.5} (a node that takes any keys)
 
 
 @dataclass

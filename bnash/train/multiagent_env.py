@@ -209,13 +209,16 @@ class OvercookedMultiAgentEnv(MultiAgentEnv):
                                           else Observer(self.layout, partner_kind, self.horizon_steps))
         except LayoutError as err:
             raise ValueError(f"env config 'observation': {err}") from err
-        spaces = {role: gym.spaces.Box(*obs.bounds, obs.shape, obs.dtype) for role, obs in self._observers.items()}
+        spaces = {role: gym.spaces.Box(*obs.bounds, obs.shape, np.uint8 if obs.kind == "grid" else np.float32)
+                  for role, obs in self._observers.items()}
         self._role = {"agent_0": "learner", "agent_1": "partner", SELF_PLAY_TWIN: "learner"}
-        self.observation_spaces = {aid: spaces[self._role[aid]] for aid in self.possible_agents}
-        self.action_spaces = {aid: gym.spaces.Discrete(C.NUM_ACTIONS) for aid in self.possible_agents}
+        ids = [str(aid) for aid in self.possible_agents]
+        observation_spaces: dict[Any, gym.Space[Any]] = {aid: spaces[self._role[aid]] for aid in ids}
+        action_spaces: dict[Any, gym.Space[Any]] = {aid: gym.spaces.Discrete(C.NUM_ACTIONS) for aid in ids}
+        self.observation_spaces, self.action_spaces = dict(observation_spaces), dict(action_spaces)
         # The old API stack's joint spaces; the new stack reads the per-agent dicts above.
-        self.observation_space = gym.spaces.Dict(dict(self.observation_spaces))
-        self.action_space = gym.spaces.Dict(dict(self.action_spaces))
+        self.observation_space = gym.spaces.Dict(observation_spaces)
+        self.action_space = gym.spaces.Dict(action_spaces)
 
         # The game, stepped in place: these buffers are reused on every step.
         self._state = start_state(self.layout)
@@ -267,7 +270,7 @@ class OvercookedMultiAgentEnv(MultiAgentEnv):
         """
         if self._needs_reset:
             raise RuntimeError("step() before reset() or after the episode was truncated; call reset() first")
-        actions, agents = self._actions, self.agents
+        actions, agents = self._actions, [str(a) for a in self.agents]
         for agent, seat in zip(agents, self.seat_of_agent, strict=True):
             actions[0, seat] = _action_index(action_dict, agent, agents)
         if len(action_dict) != len(agents):
@@ -300,7 +303,7 @@ class OvercookedMultiAgentEnv(MultiAgentEnv):
         Fresh because RLlib's episodes keep references to the arrays they are handed.
         """
         learner = self._observers["learner"].encode(self._state)
-        second = self.agents[1]
+        second = str(self.agents[1])
         other = learner if self._role[second] == "learner" else self._observers["partner"].encode(self._state)
         seat0, seat1 = self.seat_of_agent
         return {"agent_0": learner[0, seat0], second: other[0, seat1]}

@@ -41,14 +41,18 @@ from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
 from bnash import tracking
 from bnash.config import PPOTrainConfig
-from bnash.env.encoding import grid_shape, num_features
 from bnash.env.layouts import load_layout
+from bnash.env.observations import OBSERVATION_KINDS, check_observation, observation_shape
 from bnash.evaluate.rollout import mean_and_stderr, play_episodes
 from bnash.policies.artifact import EncodingSpec, PolicyArtifactError, TorchPolicy, load_policy, save_policy
 from bnash.policies.base import NoopPartner, Policy, StayPolicy
 from bnash.policies.nets import NetSpec, PolicyNet
 from bnash.train.module import BnashPPOModule, FrozenPartnerModule
-from bnash.train.multiagent_env import OvercookedMultiAgentEnv, set_shaping_factor_on_runner
+from bnash.train.multiagent_env import (
+    OvercookedMultiAgentEnv,
+    set_partner_share_on_runner,
+    set_shaping_factor_on_runner,
+)
 
 LEARNER, PARTNER, SHARED = "learner", "partner", "shared"
 PROGRESS_FILE = "progress.json"
@@ -65,8 +69,7 @@ class TrainingError(RuntimeError):
 
 
 def net_spec(cfg: PPOTrainConfig) -> NetSpec:
-    layout = load_layout(cfg.env.layout)
-    shape = (num_features(layout),) if cfg.env.observation == "features" else grid_shape(layout)
+    shape = observation_shape(load_layout(cfg.env.layout), cfg.env.observation)
     return NetSpec(cfg.env.observation, shape, hidden=tuple(cfg.model.hidden), conv_filters=tuple(cfg.model.conv_filters),
                    vf_share_layers=cfg.model.vf_share_layers)
 
@@ -76,7 +79,8 @@ def _self_play_mapping(agent_id: str, episode: Any, **kwargs: Any) -> str:
 
 
 def _partner_mapping(agent_id: str, episode: Any, **kwargs: Any) -> str:
-    return LEARNER if agent_id == "agent_0" else PARTNER
+    # agent_1 is the frozen partner; agent_0 and, in mixed-partner episodes, agent_2 are the learner.
+    return PARTNER if agent_id == "agent_1" else LEARNER
 
 
 class SparseReturnCallback(RLlibCallback):
@@ -108,6 +112,10 @@ def build_rllib_config(cfg: PPOTrainConfig, partner_path: str | None, init_from:
         "shuffle_positions": cfg.env.shuffle_positions,
         "seed": cfg.seed,
     }
+    if cfg.partner.kind != "self_play":
+        env_config["partner_observation"] = partner_observation(cfg)
+        if cfg.partner.share_schedule:
+            env_config["partner_share"] = partner_share(cfg, 0)
     if cfg.partner.kind == "self_play":
         modules = {SHARED: learner_spec}
         mapping, to_train = _self_play_mapping, [SHARED]
@@ -168,6 +176,32 @@ def partner_policy(cfg: PPOTrainConfig) -> Policy | None:
     return NoopPartner(base, cfg.partner.noop_prob) if cfg.partner.noop_prob > 0 else base
 
 
+def partner_observation(cfg: PPOTrainConfig) -> str:
+    """The observation kind the frozen partner was trained on (the learner's when it always stays)."""
+    return load_policy(cfg.partner.policy).encoding.observation if cfg.partner.policy else cfg.env.observation
+
+
+def partner_share(cfg: PPOTrainConfig, env_steps: int) -> float:
+    """Share of episodes with the partner at ``env_steps``: ``partner.share_schedule``, piecewise linear."""
+    points = cfg.partner.share_schedule
+    if not points:
+        return 1.0
+    steps, shares = zip(*sorted((float(p[0]), float(p[1])) for p in points), strict=True)
+    return float(np.interp(env_steps, steps, shares))
+
+
+def _check_share_schedule(cfg: PPOTrainConfig) -> None:
+    points = cfg.partner.share_schedule
+    if points and cfg.partner.kind == "self_play":
+        raise TrainingError("partner.share_schedule needs partner.kind=fixed: self-play has no partner to share with")
+    for point in points:
+        numbers = isinstance(point, list | tuple) and all(isinstance(v, int | float) for v in point)
+        if not numbers or len(point) != 2 or point[0] < 0 or not 0.0 <= point[1] <= 1.0:
+            raise TrainingError(
+                f"partner.share_schedule must list [env_steps >= 0, share in [0, 1]] points, got {list(point)}"
+            )
+
+
 def _learner_module(algo: Any, cfg: PPOTrainConfig) -> BnashPPOModule:
     module_id = SHARED if cfg.partner.kind == "self_play" else LEARNER
     module = algo.get_module(module_id)
@@ -197,6 +231,7 @@ def export_policy(algo: Any, cfg: PPOTrainConfig, path: Path, env_steps: int, na
 def _init_learner_from(algo: Any, cfg: PPOTrainConfig, path: str) -> None:
     """Start the learner from an exported policy's weights (PPO_noop^p starts from PPO_SP)."""
     source = load_policy(path)
+    check_observation(cfg.env.observation, source.encoding.observation, f"init_from {path!r}")
     if source.net.spec.to_dict() != net_spec(cfg).to_dict():
         raise TrainingError(f"init_from {path!r} has network {source.net.spec}, this run builds {net_spec(cfg)}")
     module_id = SHARED if cfg.partner.kind == "self_play" else LEARNER
@@ -322,15 +357,20 @@ def check_config(cfg: PPOTrainConfig, pending: Collection[str] = ()) -> None:
             f"train.minibatch_size ({cfg.train.minibatch_size}) must not exceed"
             f" train.train_batch_size ({cfg.train.train_batch_size})"
         )
-    if cfg.env.observation not in ("features", "grid"):
-        raise TrainingError(f"env.observation must be 'features' or 'grid', got {cfg.env.observation!r}")
+    if cfg.env.observation not in OBSERVATION_KINDS:
+        raise TrainingError(f"env.observation must be one of {list(OBSERVATION_KINDS)}, got {cfg.env.observation!r}")
     if cfg.partner.kind not in ("self_play", "fixed"):
         raise TrainingError(f"partner.kind must be 'self_play' or 'fixed', got {cfg.partner.kind!r}")
+    _check_share_schedule(cfg)
     try:
-        partner_policy(cfg)
+        partner = partner_policy(cfg)
+        if partner is not None and not partner.history_free:
+            raise TrainingError(f"partner.policy {cfg.partner.policy!r} depends on its own past actions"
+                                " (history=prev_action); a frozen RLlib partner must be history-free")
         if cfg.init_from:
-            load_policy(cfg.init_from)
-    except PolicyArtifactError as err:
+            check_observation(cfg.env.observation, load_policy(cfg.init_from).encoding.observation,
+                              f"init_from {cfg.init_from!r}")
+    except (PolicyArtifactError, ValueError) as err:
         raise TrainingError(str(err)) from err
     if cfg.resume:
         progress = Path(cfg.run_dir) / PROGRESS_FILE
@@ -485,6 +525,9 @@ def train_ppo(cfg: PPOTrainConfig, parent_run_id: str | None = None, log: Any = 
                 factor = shaping_factor(cfg, env_steps)
                 assert algo.env_runner_group is not None
                 algo.env_runner_group.foreach_env_runner(functools.partial(set_shaping_factor_on_runner, value=factor))
+                share = partner_share(cfg, env_steps) if cfg.partner.kind != "self_play" else float("nan")
+                if cfg.partner.share_schedule:
+                    algo.env_runner_group.foreach_env_runner(functools.partial(set_partner_share_on_runner, value=share))
                 t0 = time.time()
                 result = algo.train()
                 iteration += 1
@@ -494,6 +537,8 @@ def train_ppo(cfg: PPOTrainConfig, parent_run_id: str | None = None, log: Any = 
                 env_steps = new_steps
                 metrics = iteration_metrics(result, module_id)
                 metrics["train/shaping_factor"] = factor
+                if cfg.partner.kind != "self_play":
+                    metrics["train/partner_share"] = share
                 metrics["train/env_steps_per_s"] = steps_this_iter / max(dt, 1e-9)
                 metrics["train/env_steps"] = float(env_steps)
                 elapsed = float(saved.get("elapsed_s", 0.0)) + time.time() - start

@@ -162,3 +162,32 @@ def test_tiny_ppo_bc_run_keeps_its_frozen_bc_partner_unchanged(local_ray, tmp_pa
     trained, start = load_policy(export).net.state_dict(), load_policy(sp_file).net.state_dict()
     assert any(not torch.equal(trained[k], start[k]) for k in start)  # the learner did, from PPO_SP's weights
     assert load_policy(export).kind == "ppo_bc"
+
+
+def test_ppo_bc_with_a_2019_features_partner_and_the_share_schedule(local_ray, tmp_path: Path) -> None:
+    from bnash.policies.registry import shipped_path
+
+    torch.manual_seed(0)
+    bc_file = save_policy(tmp_path / "bc.pt", PolicyNet(NetSpec("featurize_2019", (96,))),
+                          EncodingSpec("featurize_2019", "cramped_room"), name="bc", kind="bc")
+    root, export = tmp_path / "mlruns", tmp_path / "ppo_bc.pt"
+    schedule = "partner.share_schedule=[[0,0.25],[800,0.75]]"
+    main(["train", "ppo_bc", *TINY, "train.total_env_steps=800", f"partner.policy={bc_file}",
+          f"init_from={shipped_path('ppo_sp', 'cramped_room')}", f"export_path={export}", schedule,
+          f"tracking.root={root}", f"run_dir={tmp_path / 'run'}", f"hydra.run.dir={tmp_path / 'h'}"])
+    (run,) = _runs(root)
+    import mlflow
+
+    client = mlflow.MlflowClient(tracking.tracking_uri(root))
+    shares = [m.value for m in client.get_metric_history(run.info.run_id, "train/partner_share")]
+    assert shares == [0.25, 0.5]  # the schedule at 0 and at 400 env steps, one value per iteration
+    assert load_policy(export).encoding.observation == "features"  # the learner keeps its own encoding
+
+
+def test_a_partner_or_start_on_another_encoding_is_refused(tmp_path: Path) -> None:
+    torch.manual_seed(0)
+    other = save_policy(tmp_path / "f19.pt", PolicyNet(NetSpec("featurize_2019", (96,))),
+                        EncodingSpec("featurize_2019", "cramped_room"), name="x", kind="ppo_sp")
+    with pytest.raises(SystemExit, match="was trained on 'featurize_2019' observations, but this run gives it 'features'"):
+        main(["train", "sp", *TINY, f"init_from={other}", f"run_dir={tmp_path / 'run'}",
+              f"tracking.root={tmp_path / 'mlruns'}", f"hydra.run.dir={tmp_path / 'h'}"])
