@@ -186,8 +186,8 @@ def evaluate(cfg: DictConfig) -> None:
     assert isinstance(conf, EvaluateConfig)
     def check() -> None:
         conf.env.check()
-        check_players(conf.env.layout, [player_spec(conf.agent, conf.models_root),
-                                        player_spec(conf.partner, conf.models_root)], conf.seeds, conf.episodes_per_seed)
+        players = [player_spec(p, conf.models_root, conf.fallback_model_seed) for p in (conf.agent, conf.partner)]
+        check_players(conf.env.layout, players, conf.seeds, conf.episodes_per_seed)
 
     _fail_fast("evaluate", check)
     hydra_cfg = HydraConfig.get()
@@ -227,13 +227,17 @@ def experiment(cfg: DictConfig) -> None:
 
 
 def _flat_results(results: dict) -> dict:
-    """``{"<experiment>/<condition>/<agent>": {"mean", "stderr"}}``, the main job's JSON line."""
-    return {
+    """``{"<experiment>/<condition>/<agent>": {"mean", "stderr"}, "model_seeds": [...]}``, the main
+    job's JSON line; ``model_seeds`` are the training seeds played, per episode seed (every agent's)."""
+    entries = [v for conds in results.values() for agents in conds.values() for v in agents.values()]
+    line: dict[str, Any] = {
         f"{exp}/{cond}/{agent}": {"mean": round(v["mean"], 2), "stderr": round(v["stderr"], 2)}
         for exp, conds in results.items()
         for cond, agents in conds.items()
         for agent, v in agents.items()
     }
+    line["model_seeds"] = entries[0]["model_seeds"] if entries else []
+    return line
 
 
 @hydra.main(config_path=CONF_DIR, config_name="play", version_base="1.3")

@@ -218,6 +218,7 @@ class EvaluateConfig:
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])  # episode seeds (and model seeds where shipped)
     models_root: str | None = None  # where shipped names resolve (<root>/<layout>/<name>_s<seed>.pt); None: bnash/models
     episodes_per_seed: int = 10  # episodes per seed, split evenly over the two positions
+    fallback_model_seed: int | None = None  # play this model seed where episode seed s has no models; None: refuse
     parallel: bool = True  # run the (seed, position) units as Ray tasks when Ray has more than one CPU
     gif: bool = True  # log a GIF of one episode
     output_dir: str = "outputs/evaluate"  # local copies of the artifacts
@@ -237,8 +238,9 @@ class ExperimentConfig:
     conditions: dict[str, list[PlayerConfig]] = field(default_factory=dict)  # condition -> agents
     bayes_nash: dict[str, Any] = field(default_factory=dict)  # settings applied to every Bayes-Nash agent, e.g. {k: 8}
     models_root: str | None = None  # where shipped names resolve (<root>/<layout>/<name>_s<seed>.pt); None: bnash/models
-    seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])  # episode seed s plays training seed s's models
     episodes_per_seed: int = 10  # split evenly over the two positions
+    fallback_model_seed: int | None = None  # play this model seed where seed s has no models; None: refuse
     parallel: bool = True
     gif: bool = True
     output_dir: str = "outputs/experiment"  # the figure, the table, results.json

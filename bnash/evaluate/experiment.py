@@ -16,6 +16,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import ray
 
 from bnash import sweeps, tracking
@@ -23,7 +24,7 @@ from bnash.bayes_nash.agent import BayesNashSettings
 from bnash.bayes_nash.types import TypeSpec
 from bnash.config import EvaluateConfig, ExperimentConfig, PlayerConfig
 from bnash.env.layouts import load_layout
-from bnash.evaluate.harness import AgentSpec, PairingResult, evaluate_pairing, model_seed_for
+from bnash.evaluate.harness import AgentSpec, MissingModelError, PairingResult, evaluate_pairing, model_seed_for
 from bnash.evaluate.parallel import ray_unit_runner
 from bnash.evaluate.report import format_table, log_pairing, pairing_metrics, write_pairing_artifacts
 from bnash.plots import results_bar_chart
@@ -52,7 +53,7 @@ class EvaluationConfigError(ValueError):
     """A bad evaluation config value, found before any episode runs."""
 
 
-def player_spec(cfg: PlayerConfig, models_root: str | None = None) -> AgentSpec:
+def player_spec(cfg: PlayerConfig, models_root: str | None = None, fallback_model_seed: int | None = None) -> AgentSpec:
     """A :class:`AgentSpec` from a player config; a ``_target_`` class becomes a factory."""
     if cfg._target_:
         module_name, _, class_name = cfg._target_.rpartition(".")
@@ -75,10 +76,11 @@ def player_spec(cfg: PlayerConfig, models_root: str | None = None) -> AgentSpec:
         return AgentSpec(name=cfg.name or label, factory=factory)
     if cfg.kind == "bayes_nash":
         return AgentSpec(name=cfg.name or "bayes_nash", bayes_nash=cfg.bayes_nash, types=list(cfg.types),
-                         models_dir=models_root)
+                         models_dir=models_root, fallback_model_seed=fallback_model_seed)
     if cfg.kind != "policy":
         raise EvaluationConfigError(f"player kind must be 'policy' or 'bayes_nash', got {cfg.kind!r}")
-    return AgentSpec(name=cfg.name or cfg.policy, policy=cfg.policy, models_dir=models_root)
+    return AgentSpec(name=cfg.name or cfg.policy, policy=cfg.policy, models_dir=models_root,
+                     fallback_model_seed=fallback_model_seed)
 
 
 def agent_params(spec: AgentSpec) -> dict[str, Any]:
@@ -104,7 +106,13 @@ def check_players(layout: str, players: list[AgentSpec], seeds: list[int], episo
             f"episodes_per_seed must be an even number >= 2 (half in each position), got {episodes_per_seed}"
         )
     for spec in players:
-        for model_seed in sorted({model_seed_for(spec, layout, s) for s in seeds}):
+        if spec.bayes_nash is not None:
+            spec.bayes_nash.check()  # bad numbers are named before any model file is looked for
+        try:
+            model_seeds = sorted({model_seed_for(spec, layout, s) for s in seeds})
+        except MissingModelError as err:
+            raise EvaluationConfigError(str(err)) from err
+        for model_seed in model_seeds:
             try:
                 spec.build(layout, model_seed)
             except (ValueError, FileNotFoundError) as err:
@@ -130,7 +138,8 @@ def evaluate_command(cfg: EvaluateConfig, log: Any = print, job_key: str | None 
     In a sweep, ``job_key`` (the job's overrides) tags the run and ``parent_run_id`` is the
     sweep's run; with ``skip_finished`` a job whose run already FINISHED is skipped.
     """
-    agent, partner = player_spec(cfg.agent, cfg.models_root), player_spec(cfg.partner, cfg.models_root)
+    agent = player_spec(cfg.agent, cfg.models_root, cfg.fallback_model_seed)
+    partner = player_spec(cfg.partner, cfg.models_root, cfg.fallback_model_seed)
     layout = load_layout(cfg.env.layout).name
     params = {"config": dataclasses.asdict(cfg), "agent": agent.name, "partner": partner.name}
     run_name = f"{agent.name}+{partner.name}" + (f" [{job_key}]" if job_key else "")
@@ -160,8 +169,9 @@ Specs = tuple[dict[str, AgentSpec], dict[str, list[AgentSpec]]]
 def experiment_specs(cfg: ExperimentConfig) -> Specs:
     """The partners and the agents of every condition, checked (models load) before any episode."""
     layout = load_layout(cfg.env.layout).name
-    partners = {name: player_spec(p, cfg.models_root) for name, p in cfg.partners.items()}
-    conditions = {c: [player_spec(a, cfg.models_root) for a in agents] for c, agents in cfg.conditions.items()}
+    partners = {name: player_spec(p, cfg.models_root, cfg.fallback_model_seed) for name, p in cfg.partners.items()}
+    conditions = {c: [player_spec(a, cfg.models_root, cfg.fallback_model_seed) for a in agents]
+                  for c, agents in cfg.conditions.items()}
     if not partners or not conditions:
         raise EvaluationConfigError("an experiment needs at least one partner and one condition")
     if cfg.bayes_nash:
@@ -186,7 +196,7 @@ def experiment_command(cfg: ExperimentConfig, log: Any = print, specs: Specs | N
     partners, conditions = experiment_specs(cfg) if specs is None else specs
     out_dir = Path(cfg.output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    results: dict[str, dict[str, dict[str, dict[str, float]]]] = {}
+    results: dict[str, dict[str, dict[str, dict[str, Any]]]] = {}
     rows = []
     start = time.time()
     for exp_name, partner in partners.items():
@@ -212,12 +222,15 @@ def experiment_command(cfg: ExperimentConfig, log: Any = print, specs: Specs | N
                     mean, stderr = result.summary()
                     chart.setdefault(condition, {})[agent.name] = (mean, stderr)
                     diag = result.diagnostics_summary()
-                    entry = {"mean": mean, "stderr": stderr, **({k: diag[k] for k in DIAGNOSTIC_COLUMNS} if diag else {})}
+                    entry = {"mean": mean, "stderr": stderr, "per_seed": result.per_seed_means(),
+                             "model_seeds": [model_seed_for(agent, layout, s) for s in cfg.seeds],
+                             **({k: diag[k] for k in DIAGNOSTIC_COLUMNS} if diag else {})}
                     results.setdefault(exp_name, {}).setdefault(condition, {})[agent.name] = entry
                     rows.append({
                         "experiment": exp_name, "condition": condition, "agent": agent.name,
                         "sparse return": f"{mean:.1f} ± {stderr:.1f}",
                         "vs. best baseline": "",
+                        "p (one-sided Welch)": "",
                         "fallback rate": f"{diag['fallback_rate']:.2%}" if diag else "",
                         "constant games": f"{diag['constant_game_share']:.1%}" if diag else "",
                         "distinct robot sequences": f"{diag['mean_distinct_robot_sequences']:.2f}" if diag else "",
@@ -229,14 +242,61 @@ def experiment_command(cfg: ExperimentConfig, log: Any = print, specs: Specs | N
                                        f"{exp_name}: agents paired with {partner.name} on {layout}")
             tracking.log_artifact(parent_id, figure)
     _fill_relative_gains(rows, results)
+    tests = claim_tests(results)
+    for row in rows:
+        test = tests.get(f"{row['experiment']}/{row['condition']}")
+        if test and "bayes" in row["agent"].lower():
+            row["p (one-sided Welch)"] = "; ".join(f"{t['claim']}: p = {t['p']:.3g}" for t in test)
     table = format_table(rows, ["experiment", "condition", "agent", "sparse return", "vs. best baseline",
-                                "fallback rate", "constant games", "distinct robot sequences", "Carroll et al."])
+                                "p (one-sided Welch)", "fallback rate", "constant games", "distinct robot sequences",
+                                "Carroll et al."])
+    seeds_used = sorted({m for exp in results.values() for cond in exp.values() for e in cond.values()
+                         for m in e["model_seeds"]})
+    note = (f"Mean ± standard error across {len(cfg.seeds)} seeds of each seed's mean over {cfg.episodes_per_seed}"
+            " episodes (half in each player position); the one-sided Welch t-tests (scipy) compare those per-seed"
+            " means. ")
+    note += ("Episode seed s plays the models of training seed s." if seeds_used == sorted(cfg.seeds) else
+             f"Model seeds used: {seeds_used} (fallback_model_seed={cfg.fallback_model_seed}): the seeds vary the"
+             " episodes, not the training, so the errors and tests are not across training seeds.")
     claims = "\n".join(f"- {k}: {v}" for k, v in PAPER_CLAIMS.items() if v)
+    table = f"{note}\n\n{table}"
     (out_dir / "results_table.md").write_text(f"{table}\n\nPaper's claims:\n{claims}\n")
     (out_dir / "results.json").write_text(json.dumps(results, indent=2))
     log("\n" + table + "\n\nPaper's claims:\n" + claims)
     log(f"figures and table in {out_dir} ({time.time() - start:.0f} s)")
     return results
+
+
+#: Each claim of the paper as one-sided tests: (condition key, baseline agent, factor): Bayes-Nash's
+#: per-seed means against ``factor`` x the baseline's.
+CLAIM_TESTS = {
+    "exp2_h_proxy/without_human_data": [("PPO_SP", 1.4), ("PPO_noop0.75", 1.4), ("PPO_SP", 1.0), ("PPO_noop0.75", 1.0)],
+    "exp2_h_proxy/with_human_data": [("PPO_BC", 1.0)],
+    "exp1_ppo_sp/without_human_data": [("PPO_SP", 1.0)],
+}
+
+
+def claim_tests(results: dict[str, Any]) -> dict[str, list[dict[str, Any]]]:
+    """Welch's t-test (one-sided, scipy) of each claim: Bayes-Nash > factor x baseline, per-seed means."""
+    from scipy import stats
+
+    out: dict[str, list[dict[str, Any]]] = {}
+    for key, checks in CLAIM_TESTS.items():
+        exp, cond = key.split("/")
+        agents = results.get(exp, {}).get(cond, {})
+        bayes = next((v for a, v in agents.items() if "bayes" in a.lower()), None)
+        for baseline, factor in checks:
+            if bayes is None or baseline not in agents or len(bayes["per_seed"]) < 2:
+                continue
+            mine = np.array(list(bayes["per_seed"].values()))
+            theirs = factor * np.array(list(agents[baseline]["per_seed"].values()))
+            if np.ptp(mine) == 0 and np.ptp(theirs) == 0:  # no spread: the test is undefined
+                p = 0.0 if mine.mean() > theirs.mean() else 1.0
+            else:
+                p = float(stats.ttest_ind(mine, theirs, equal_var=False, alternative="greater").pvalue)
+            label = f"> {baseline}" if factor == 1.0 else f"> {factor:g} x {baseline}"
+            out.setdefault(key, []).append({"claim": label, "p": p})
+    return out
 
 
 def _fill_relative_gains(rows: list[dict[str, Any]], results: dict[str, Any]) -> None:

@@ -19,11 +19,11 @@ from typing import Any
 import numpy as np
 
 from bnash.bayes_nash.agent import BayesNashAgent, BayesNashSettings
-from bnash.bayes_nash.types import TypeSpec, load_types
+from bnash.bayes_nash.types import TypeSpec, default_type_spec, load_types
 from bnash.env.layouts import load_layout
 from bnash.evaluate.rollout import mean_and_stderr, play_episodes
 from bnash.policies.base import Policy
-from bnash.policies.registry import resolve_policy, shipped_path
+from bnash.policies.registry import NOOP_SPEC, SHIPPED_NAMES, SHIPPED_NOOP, resolve_policy, shipped_path
 
 POSITIONS = ("agent_first", "agent_second")  # the agent in seat 0, or in seat 1
 
@@ -46,6 +46,7 @@ class AgentSpec:
     types: list[Any] = field(default_factory=list)
     factory: Callable[[str], Policy] | None = None
     models_dir: str | None = None  # where shipped names resolve; None: bnash/models
+    fallback_model_seed: int | None = None  # the model seed to use where episode seed s has no models
 
     def build(self, layout: str, model_seed: int, horizon_steps: int = 400) -> Policy:
         if self.factory is not None:
@@ -61,13 +62,46 @@ class AgentSpec:
         return policy
 
 
+class MissingModelError(ValueError):
+    """A model seed's files are not shipped and no fallback was asked for."""
+
+
+def shipped_names(spec: AgentSpec) -> list[str]:
+    """The shipped model names a player needs: its policy, or every type's robot and human."""
+    if spec.factory is not None:
+        return []
+    specs = [spec.policy]
+    if spec.bayes_nash is not None:
+        specs = []
+        for t in spec.types:
+            typed = default_type_spec(t) if isinstance(t, str) else t if isinstance(t, TypeSpec) else TypeSpec(**t)
+            specs += [typed.robot, typed.human]
+    names = []
+    for s in specs:
+        while (noop := NOOP_SPEC.match(s)) is not None:  # noop(<base>,<p>) needs its base
+            s = noop["base"]
+        if s in SHIPPED_NAMES or SHIPPED_NOOP.match(s):
+            names.append(s)
+    return sorted(set(names))
+
+
 def model_seed_for(spec: AgentSpec, layout: str, seed: int) -> int:
-    """The training seed of the models a unit with ``seed`` uses: ``seed`` if shipped, else 0."""
-    names = [spec.policy] if spec.bayes_nash is None else [
-        t if isinstance(t, str) else (t.robot if isinstance(t, TypeSpec) else t["robot"]) for t in spec.types
-    ]
-    ok = all(shipped_path(n, layout, seed, spec.models_dir).is_file() for n in names if isinstance(n, str))
-    return seed if ok else 0
+    """The training seed of the models a unit with episode seed ``seed`` uses: ``seed`` itself.
+
+    Raises:
+        MissingModelError: when a model of that seed is not shipped, naming the files and the
+            command that trains them; unless ``spec.fallback_model_seed`` is set, which is used then.
+    """
+    missing = [p for p in (shipped_path(n, layout, seed, spec.models_dir) for n in shipped_names(spec)) if not p.is_file()]
+    if not missing:
+        return seed
+    if spec.fallback_model_seed is not None:
+        return spec.fallback_model_seed
+    raise MissingModelError(
+        f"{spec.name}: model seed {seed} on {layout} is missing {', '.join(str(p) for p in missing)}; train it with"
+        f" `bnash pipeline layout={layout} seeds=[{seed}]`, or set fallback_model_seed=<seed> to play that seed's"
+        " models for every episode seed (the results then say so)"
+    )
 
 
 @dataclass(frozen=True)

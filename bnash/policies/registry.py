@@ -26,8 +26,8 @@ from bnash.policies.base import NoopPartner, Policy, StayPolicy, UniformRandomPo
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"  # the shipped models, one folder per layout
 SHIPPED_NAMES = ("ppo_sp", "ppo_noop0", "ppo_noop0.25", "ppo_noop0.5", "ppo_noop0.75", "ppo_noop1", "bc", "h_proxy", "ppo_bc")
 BASELINES = ("random", "stay")
-_NOOP = re.compile(r"^noop\((?P<base>.+),\s*(?P<p>[0-9.]+)\)$")
-_SHIPPED_NOOP = re.compile(r"^ppo_noop(?P<p>[0-9.]+)$")
+NOOP_SPEC = re.compile(r"^noop\((?P<base>.+),\s*(?P<p>[0-9.]+)\)$")
+SHIPPED_NOOP = re.compile(r"^ppo_noop(?P<p>[0-9.]+)$")
 
 
 class UnknownPolicyError(ValueError):
@@ -38,7 +38,7 @@ def shipped_path(name: str, layout: str, seed: int = 0, models_dir: str | Path |
     """Where the model ``name`` for ``layout`` and ``seed`` lives under ``models_dir`` (default:
     the shipped ``bnash/models``)."""
     models_dir = MODELS_DIR if models_dir is None else Path(models_dir)
-    match = _SHIPPED_NOOP.match(name)
+    match = SHIPPED_NOOP.match(name)
     if match:
         name = f"ppo_noop{float(match['p']):g}"
     return models_dir / layout / f"{name}_s{seed}.pt"
@@ -56,11 +56,11 @@ def resolve_policy(spec: str, layout: str, seed: int = 0, models_dir: str | Path
         return UniformRandomPolicy()
     if spec == "stay":
         return StayPolicy()
-    noop = _NOOP.match(spec)
+    noop = NOOP_SPEC.match(spec)
     if noop:
         p = float(noop["p"])
         return NoopPartner(resolve_policy(noop["base"], layout, seed, models_dir), p, name=f"noop({noop['base']},{p:g})")
-    if spec in SHIPPED_NAMES or _SHIPPED_NOOP.match(spec):
+    if spec in SHIPPED_NAMES or SHIPPED_NOOP.match(spec):
         path = shipped_path(spec, layout, seed, models_dir)
         if not path.is_file():
             raise UnknownPolicyError(

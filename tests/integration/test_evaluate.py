@@ -45,6 +45,8 @@ def test_bad_evaluation_config_fails_before_any_episode(tmp_path: Path) -> None:
         (["episodes_per_seed=0"], "episodes_per_seed must be an even number >= 2"),
         (["env.layout=atlantis"], "unknown layout 'atlantis'"),
         (["partner.policy=/nowhere/model.pt"], "policy file '/nowhere/model.pt' does not exist"),
+        (["partner.policy=h_proxy", "fallback_model_seed=null"],
+         "cramped_room/h_proxy_s1.pt; train it with `bnash pipeline layout=cramped_room seeds=[1]`"),
     ]
     for overrides, message in cases:
         with pytest.raises(SystemExit) as err:
@@ -101,3 +103,20 @@ def test_the_readme_scripted_partner_acts_and_cannot_be_a_type(tmp_path: Path, c
     assert not LazyCook("cramped_room").has_action_probs
     with pytest.raises(ValueError, match="defines no action_probs"):
         load_types([TypeSpec("lazy", "ppo_sp", "lazy_cook.LazyCook")], "cramped_room")
+
+
+def test_claim_tests_are_one_sided_welch_tests_on_the_per_seed_means() -> None:
+    from scipy import stats
+
+    from bnash.evaluate.experiment import claim_tests
+
+    def entry(values):
+        return {"per_seed": dict(enumerate(values))}
+
+    results = {"exp2_h_proxy": {"without_human_data": {
+        "PPO_SP": entry([100.0, 110, 105]), "PPO_noop0.75": entry([150.0, 160, 155]), "Bayes-Nash": entry([160.0, 170, 168])}}}
+    tests = {t["claim"]: t["p"] for t in claim_tests(results)["exp2_h_proxy/without_human_data"]}
+    expected = stats.ttest_ind([160, 170, 168], [150, 160, 155], equal_var=False, alternative="greater").pvalue
+    assert tests["> PPO_noop0.75"] == pytest.approx(expected)
+    assert tests["> PPO_SP"] < 0.01 and tests["> 1.4 x PPO_SP"] < 0.05  # 1.4 x 105 = 147, well below 166
+    assert tests["> 1.4 x PPO_noop0.75"] > 0.5  # 1.4 x 155 = 217: far above

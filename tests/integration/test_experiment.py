@@ -25,7 +25,9 @@ def test_main_job_smoke_mode_writes_the_figure_table_and_json(tmp_path: Path, ca
                 entry = results[f"{exp}/{condition}/{agent}"]
                 assert set(entry) == {"mean", "stderr"} and entry["mean"] >= 0
         assert (tmp_path / "out" / f"figure2_{exp}.png").stat().st_size > 5000
+    assert results["model_seeds"] == [0]  # one seed, which is shipped
     table = (tmp_path / "out" / "results_table.md").read_text()
+    assert "Episode seed s plays the models of training seed s." in table  # (one seed: no tests to show)
     assert "| exp2_h_proxy | with_human_data | Bayes-Nash |" in table and "Paper's claims" in table
     tracking.configure(tmp_path / "mlruns")
     runs = tracking.search_runs("bnash-experiments", root=tmp_path / "mlruns")
