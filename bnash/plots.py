@@ -6,6 +6,7 @@ Neutral ground: ``train/`` and ``evaluate/`` both import it, and it imports neit
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -63,7 +64,8 @@ def results_bar_chart(
         ax.text(len(conditions) - 0.5, value, label, fontsize=7, va="bottom", ha="right", color="grey")
     ax.set_xticks(range(len(conditions)), conditions)
     ax.set_ylabel("sparse team return per episode")
-    ax.set_title(title)
+    # Wrapped to the figure's width, so that a long title is never cut at the edges.
+    ax.set_title("\n".join(textwrap.wrap(title, width=int(fig.get_figwidth() * 9))), fontsize=10)
     ax.legend(fontsize=8)
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
