@@ -262,6 +262,12 @@ def experiment_command(cfg: ExperimentConfig, log: Any = print, specs: Specs | N
     table = f"{note}\n\n{table}"
     (out_dir / "results_table.md").write_text(f"{table}\n\nPaper's claims:\n{claims}\n")
     (out_dir / "results.json").write_text(json.dumps(results, indent=2))
+    # What the README's wall-clock and setting figures rest on.
+    (out_dir / "run_info.json").write_text(json.dumps({
+        "wall_clock_s": round(time.time() - start, 1), "seeds": list(cfg.seeds), "model_seeds_used": seeds_used,
+        "episodes_per_seed": cfg.episodes_per_seed, "layout": layout, "git_commit": tracking.git_commit(),
+        "bayes_nash": cfg.bayes_nash, "claim_tests": tests,
+    }, indent=2))
     log("\n" + table + "\n\nPaper's claims:\n" + claims)
     log(f"figures and table in {out_dir} ({time.time() - start:.0f} s)")
     return results
