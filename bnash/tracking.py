@@ -158,21 +158,29 @@ def heal(root: str | Path = DEFAULT_ROOT) -> list[str]:
         return _retry(lambda: _heal(root))
 
 
+#: MLflow 3's UI opens an experiment on its GenAI overview unless this tag says it holds model
+#: training runs; bnash's experiments hold runs, so the UI opens on the runs table.
+EXPERIMENT_KIND_TAG, EXPERIMENT_KIND = "mlflow.experimentKind", "custom_model_development"
+
+
 def experiment_id(name: str, root: str | Path = DEFAULT_ROOT) -> str:
-    """The id of experiment ``name``, created with its artifacts under ``<root>/artifacts``."""
+    """The id of experiment ``name``, created with its artifacts under ``<root>/artifacts`` and
+    tagged so that the MLflow UI opens on its runs."""
     configure(root)
     client = MlflowClient()
     found = client.get_experiment_by_name(name)
-    if found is not None:
-        return str(found.experiment_id)
-    # A tracking server keeps artifacts where it was told to; a local folder keeps them in it.
-    location = None if _is_server(root) else (Path(root).resolve() / "artifacts" / name).as_uri()
-    try:
-        return str(client.create_experiment(name, artifact_location=location))
-    except mlflow.exceptions.MlflowException:  # created meanwhile by a parallel job
+    if found is None:
+        # A tracking server keeps artifacts where it was told to; a local folder keeps them in it.
+        location = None if _is_server(root) else (Path(root).resolve() / "artifacts" / name).as_uri()
+        try:
+            client.create_experiment(name, artifact_location=location, tags={EXPERIMENT_KIND_TAG: EXPERIMENT_KIND})
+        except mlflow.exceptions.MlflowException:  # created meanwhile by a parallel job
+            pass
         found = client.get_experiment_by_name(name)
         assert found is not None
-        return str(found.experiment_id)
+    if found.tags.get(EXPERIMENT_KIND_TAG) != EXPERIMENT_KIND:  # made by an older bnash
+        client.set_experiment_tag(found.experiment_id, EXPERIMENT_KIND_TAG, EXPERIMENT_KIND)
+    return str(found.experiment_id)
 
 
 def git_commit() -> str:

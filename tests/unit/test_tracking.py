@@ -65,3 +65,16 @@ def test_a_failed_run_says_why(tmp_path: Path) -> None:
     with pytest.raises(ValueError), tracking.run("t", "boom", root=tmp_path / "mlruns") as run_id:
         raise ValueError("bad value 3")
     assert tracking.get_run(run_id).data.tags[tracking.END_REASON_TAG] == "ValueError: bad value 3"
+
+
+def test_experiments_are_tagged_to_open_on_their_runs(tmp_path: Path) -> None:
+    import mlflow
+
+    root = tmp_path / "mlruns"
+    tracking.experiment_id("bnash-test", root=root)
+    client = mlflow.MlflowClient(tracking.tracking_uri(root))
+    exp = client.get_experiment_by_name("bnash-test")
+    assert exp.tags["mlflow.experimentKind"] == "custom_model_development"
+    client.set_experiment_tag(exp.experiment_id, "mlflow.experimentKind", "genai_development")  # an old experiment
+    tracking.experiment_id("bnash-test", root=root)
+    assert client.get_experiment_by_name("bnash-test").tags["mlflow.experimentKind"] == "custom_model_development"
