@@ -172,10 +172,8 @@ def experiment_id(name: str, root: str | Path = DEFAULT_ROOT) -> str:
     if found is None:
         # A tracking server keeps artifacts where it was told to; a local folder keeps them in it.
         location = None if _is_server(root) else (Path(root).resolve() / "artifacts" / name).as_uri()
-        try:
+        with contextlib.suppress(mlflow.exceptions.MlflowException):  # created meanwhile by a parallel job
             client.create_experiment(name, artifact_location=location, tags={EXPERIMENT_KIND_TAG: EXPERIMENT_KIND})
-        except mlflow.exceptions.MlflowException:  # created meanwhile by a parallel job
-            pass
         found = client.get_experiment_by_name(name)
         assert found is not None
     if found.tags.get(EXPERIMENT_KIND_TAG) != EXPERIMENT_KIND:  # made by an older bnash
