@@ -3,14 +3,23 @@
 The benchmarks and tests play real games through the real server with it: one websocket per game,
 the same messages the page sends. The policy sees each state as the server sends it, and its
 action goes out at once, as a key press (STAY is sent as no press at all, as on the page).
+:func:`server_process` runs the real ``bnash play`` command in a process of its own.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
+import os
+import re
+import signal
+import subprocess
+import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import aiohttp
@@ -30,6 +39,7 @@ class RemoteGame:
         end: the server's ``end`` message (score, steps, how it ended, the play game id), or None
             if the client left first.
         lateness_ms: the server's lateness of every tick, as sent with each state.
+        agent_late: whether each tick waited for an agent's plan that overran the tick before.
         arrival_s: when each state arrived (monotonic clock, seconds).
         agent_ms, agent_cpu_ms: the agent's compute for each state, wall-clock and CPU.
         beliefs: the agent's belief after each state (Bayes-Nash partners).
@@ -39,6 +49,7 @@ class RemoteGame:
     hello: dict[str, Any]
     end: dict[str, Any] | None = None
     lateness_ms: list[float] = field(default_factory=list)
+    agent_late: list[bool] = field(default_factory=list)
     arrival_s: list[float] = field(default_factory=list)
     agent_ms: list[float] = field(default_factory=list)
     agent_cpu_ms: list[float] = field(default_factory=list)
@@ -82,6 +93,7 @@ async def play_remote(
                 if data["type"] == "state":
                     game.arrival_s.append(time.monotonic())
                     game.lateness_ms.append(float(data["lateness_ms"]))
+                    game.agent_late.append(bool(data.get("agent_late")))
                     state = BatchState(layout, np.array([data["row"]], dtype=np.int32))
                     if previous is not None and data["joint_action"] is not None:
                         player.observe(previous, np.array([data["joint_action"]]), seat)
@@ -120,3 +132,33 @@ def play_remote_games(ws_url: str, players: list[Policy], seed: int = 0, **kwarg
                                                for p, r in zip(players, rngs, strict=True))))
 
     return asyncio.run(run())
+
+
+@contextlib.contextmanager
+def server_process(overrides: list[str], log_path: Path, startup_s: float = 180.0,
+                   nice: int = 0) -> Iterator[tuple[str, int]]:
+    """Run ``bnash play port=0 <overrides>`` in its own process, its output in ``log_path``; yield
+    its URL and pid once it serves, and stop it with SIGINT on exit (every live game is recorded).
+    ``nice`` is added to the server's niceness (negative: ahead of other processes; needs root)."""
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    with log_path.open("wb") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "bnash.cli", "play", "port=0", *overrides], stdout=out,
+                                stderr=subprocess.STDOUT, preexec_fn=(lambda: os.nice(nice)) if nice else None)
+    try:
+        end = time.monotonic() + startup_s
+        while True:
+            found = re.search(r"serving (http://[\d.]+:\d+/)", log_path.read_text())
+            if found:
+                break
+            if proc.poll() is not None or time.monotonic() > end:
+                raise RuntimeError(f"bnash play did not start (exit code {proc.poll()}):\n{log_path.read_text()}")
+            time.sleep(0.1)
+        yield found.group(1), proc.pid
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()

@@ -197,12 +197,13 @@ class LiveGame:
         return "data:image/png;base64," + base64.b64encode(buffer.getvalue()).decode("ascii")
 
     # --- what the page gets ---
-    def state_message(self, frame: str | None, lateness_ms: float) -> dict[str, Any]:
+    def state_message(self, frame: str | None, lateness_ms: float, agent_late: bool = False) -> dict[str, Any]:
+        """``agent_late``: the tick waited for the agent's plan, which took longer than a tick."""
         return {
             "type": "state", "t": self.t, "horizon_steps": self.horizon_steps, "score": self.score,
             "time_left_s": round((self.horizon_steps - self.t) * self.tick_ms / 1000.0, 2), "frame": frame,
             "row": self.state.data[0].tolist(), "joint_action": list(self.last_joint) if self.last_joint else None,
-            "lateness_ms": round(lateness_ms, 2), "ignored_messages": self.ignored_messages,
+            "lateness_ms": round(lateness_ms, 2), "agent_late": agent_late, "ignored_messages": self.ignored_messages,
         }
 
     def agent_message(self) -> dict[str, Any]:
@@ -234,3 +235,11 @@ def play_locally(game: LiveGame, seat: AgentSeat, human: Policy, rng: np.random.
         assert game.previous is not None and game.last_joint is not None
         human.observe(game.previous, np.array([game.last_joint]), game.human_seat)
         game.apply(seat.plan(game.previous, np.array([game.last_joint]), game.state))
+
+
+def warm_up(layout: Layout, tile_px: int = 64) -> None:
+    """Step, journal-free, and draw one game once, so that the first tick of the first game does not
+    load the simulator's compiled kernels or the frame's font (about 0.7 s measured here)."""
+    game = LiveGame(layout, {}, human_seat=0, horizon_steps=1, tick_ms=150, tile_px=tile_px)
+    game.advance(lateness_ms=0.0)
+    game.frame()

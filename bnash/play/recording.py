@@ -64,7 +64,9 @@ CSV_COLUMNS: Final = (
     "round_num", "round_type", "datetime", "completed", "run",
     "bnash_game", "bnash_uid", "bnash_human_seat", "bnash_agent", "bnash_tick_ms", "bnash_ended",
 )
-ENDINGS: Final = ("finished", "disconnected", "server_stopped", "recovered")
+#: How a game ended (its ``ended``): played to the last step, its tab closed, the server stopped, its agent
+#: failed, or finalized from the journal a crashed server left.
+ENDINGS: Final = ("finished", "disconnected", "server_stopped", "agent_failed", "recovered")
 
 _finalize_lock = threading.Lock()  # one finalize at a time in this process; FileLock covers other processes
 
@@ -77,38 +79,54 @@ def journal_dir(data_dir: str | Path) -> Path:
 
 
 class JournalWriter:
-    """Appends one game's journal lines, flushing each and fsyncing every ``FSYNC_EVERY_S``.
+    """Appends one game's journal lines, flushing each, and fsyncs them every ``FSYNC_EVERY_S``.
 
-    Written from one thread at a time: the server's event loop writes the steps, its worker thread
-    the end line once the game is over. While it is open it holds the journal's lock file, so that
-    :func:`recover_journals` (another server starting on the same data) leaves a live game alone.
+    Every line reaches the OS when written, so a crash of the server process loses at most the
+    line being written; the fsyncs bound what a crash of the machine loses. With
+    ``background_sync`` the writer never fsyncs by itself: the server calls :meth:`sync` from a
+    thread of its own (an fsync can take a second on a busy disk, and must not hold up a tick),
+    and :meth:`close` from a thread too. While it is open the writer holds the journal's lock file,
+    so that :func:`recover_journals` (another server starting on the same data) leaves a live game
+    alone.
     """
 
-    def __init__(self, path: Path, header: dict[str, Any]) -> None:
+    def __init__(self, path: Path, header: dict[str, Any], background_sync: bool = False) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
-        self._lock = _journal_lock(path)
-        self._lock.acquire(timeout=0)
+        self.background_sync = background_sync
+        self._live = _journal_lock(path)
+        self._live.acquire(timeout=0)
+        self._sync_lock = threading.Lock()  # a sync and the close never overlap
         self._file: IO[str] = path.open("x", encoding="utf-8")  # a fresh uid: never overwrite a journal
         self._last_sync = time.monotonic()
-        self._write({"kind": "header", "format": JOURNAL_FORMAT, "version": JOURNAL_VERSION, **header}, sync=True)
+        self._write({"kind": "header", "format": JOURNAL_FORMAT, "version": JOURNAL_VERSION, **header})
 
-    def _write(self, record: dict[str, Any], sync: bool = False) -> None:
+    def _write(self, record: dict[str, Any]) -> None:
         self._file.write(json.dumps(record, separators=(",", ":")) + "\n")
         self._file.flush()
-        if sync or time.monotonic() - self._last_sync >= FSYNC_EVERY_S:
-            os.fsync(self._file.fileno())
-            self._last_sync = time.monotonic()
+        if not self.background_sync and time.monotonic() - self._last_sync >= FSYNC_EVERY_S:
+            self.sync()
 
     def step(self, record: dict[str, Any]) -> None:
         self._write({"kind": "step", **record})
 
+    def sync(self) -> None:
+        """fsync what was written so far (any thread)."""
+        with self._sync_lock:
+            if not self._file.closed:
+                os.fsync(self._file.fileno())
+                self._last_sync = time.monotonic()
+
     def close(self, ended: str, **summary: Any) -> None:
-        if self._file.closed:
-            return
-        self._write({"kind": "end", "ended": ended, **summary}, sync=True)
-        self._file.close()
-        self._lock.release()
+        """Write the end line, fsync, close and let go of the lock file (any thread, once the steps are written)."""
+        with self._sync_lock:
+            if self._file.closed:
+                return
+            self._file.write(json.dumps({"kind": "end", "ended": ended, **summary}, separators=(",", ":")) + "\n")
+            self._file.flush()
+            os.fsync(self._file.fileno())
+            self._file.close()
+        self._live.release()
 
 
 def _journal_lock(path: Path) -> FileLock:

@@ -29,11 +29,13 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import json
 import logging
 import signal
 from collections import deque
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
@@ -43,8 +45,8 @@ from aiohttp import WSMsgType, web
 
 from bnash.env import constants as C
 from bnash.env.layouts import Layout
-from bnash.play.game import SEAT_COLOURS, LiveGame
-from bnash.play.recording import FinalizedGame, JournalWriter, journal_dir
+from bnash.play.game import SEAT_COLOURS, LiveGame, warm_up
+from bnash.play.recording import FSYNC_EVERY_S, FinalizedGame, JournalWriter, journal_dir
 from bnash.play.workers import AgentBuild, WorkerError, WorkerPool
 
 log = logging.getLogger("bnash.play")
@@ -102,6 +104,11 @@ class ServerStats:
                 "lateness_ms": pct(self.lateness_ms), "agent_ms": pct(self.agent_ms), "agent_cpu_ms": pct(self.agent_cpu_ms)}
 
 
+def _sync_all(journals: list[JournalWriter]) -> None:
+    for journal in journals:
+        journal.sync()
+
+
 class PlayServer:
     """The app and its games. Build with :class:`PlaySettings`, then :meth:`serve` or :meth:`app`."""
 
@@ -112,6 +119,8 @@ class PlayServer:
         self._stops: dict[str, asyncio.Event] = {}
         self._tasks: set[asyncio.Task[None]] = set()
         self._workers: WorkerPool | None = None  # started by serve(), in its event loop
+        # The journals' fsyncs and closes: an fsync can take a second on a busy disk, never on the loop.
+        self._io = ThreadPoolExecutor(1, thread_name_prefix="bnash-play-sync")
         self._seeds = np.random.SeedSequence(settings.seed)
 
     @property
@@ -214,7 +223,7 @@ class PlayServer:
             participant = -1
         game = LiveGame(s.layout, s.agent_spec, s.human_seat, s.horizon_steps, s.tick_ms, participant=participant,
                         tile_px=s.tile_px)
-        game.journal = JournalWriter(journal_dir(s.data_dir) / f"{game.uid}.jsonl", game.header())
+        game.journal = JournalWriter(journal_dir(s.data_dir) / f"{game.uid}.jsonl", game.header(), background_sync=True)
         self.games[game.uid] = game
         self._stops[game.uid] = asyncio.Event()
         self.stats.games_started += 1
@@ -238,7 +247,7 @@ class PlayServer:
             game.apply(await self.workers.new_game(game.uid, game.agent_seat, seed, game.state.data[0].tolist()))
             await ws.send_json(game.state_message(game.frame(), 0.0))
             await ws.send_json(game.agent_message())
-            start, n = loop.time(), 0
+            start, n, agent_late = loop.time(), 0, False
             while not game.done:
                 n += 1
                 deadline = start + n * tick_s
@@ -253,18 +262,18 @@ class PlayServer:
                     game.uid, game.previous.data[0].tolist(), game.last_joint, game.state.data[0].tolist()))
                 frame = game.frame()  # here, not in a thread: no hand-over on the tick's critical path
                 lateness = loop.time() - deadline
-                await ws.send_json(game.state_message(frame, lateness * 1e3))
+                await ws.send_json(game.state_message(frame, lateness * 1e3, agent_late))
                 self.stats.lateness_ms.append(lateness * 1e3)
                 if lateness > tick_s:
                     self.stats.overruns += 1
                     start += lateness  # the schedule moves on: no burst of catch-up ticks
                 game.apply(await thinking)  # the agent's plan for the new state
-                if loop.time() > start + (n + 1) * tick_s:
-                    self.stats.agent_late_ticks += 1  # it overran the tick: the next one is late
+                agent_late = loop.time() > start + (n + 1) * tick_s  # it overran the tick: the next one is late
+                self.stats.agent_late_ticks += agent_late
                 self._record_agent_time(game)
                 await ws.send_json(game.agent_message())
         except WorkerError as err:
-            ended = "server_stopped"
+            ended = "agent_failed"
             self.stats.errors += 1
             log.error("game %s: its agent failed; the game ends and is kept\n%s", game.uid, err)
         except (ConnectionResetError, RuntimeError) as err:  # aiohttp raises these for a socket that closed mid-send
@@ -291,7 +300,8 @@ class PlayServer:
         journal stays for recovery if that fails."""
         if game.journal is None:
             return None
-        game.journal.close(ended, steps=game.t, score=game.score)
+        journal = game.journal
+        await asyncio.get_running_loop().run_in_executor(self._io, lambda: journal.close(ended, steps=game.t, score=game.score))
         try:
             finalized: FinalizedGame | None = await self.workers.record(self.settings.data_dir, game.journal.path)
         except WorkerError as err:
@@ -313,9 +323,18 @@ class PlayServer:
         if self._tasks:
             await asyncio.gather(*self._tasks, return_exceptions=True)
 
+    async def _sync_journals(self) -> None:
+        """fsync every live game's journal every ``FSYNC_EVERY_S``, in the sync thread."""
+        loop = asyncio.get_running_loop()
+        while True:
+            await asyncio.sleep(FSYNC_EVERY_S)
+            journals = [g.journal for g in self.games.values() if g.journal is not None]
+            await loop.run_in_executor(self._io, _sync_all, journals)
+
     def close(self) -> None:
         if self._workers is not None:
             self._workers.close()
+        self._io.shutdown(wait=True)
 
     # --- running it ---
     async def serve(self, host: str, port: int, ready: Callable[[str], None] | None = None) -> None:
@@ -326,13 +345,19 @@ class PlayServer:
             for g in await self._workers.recover(self.settings.data_dir):
                 log.info("recovered an unfinished game of a previous server: play game %d of %s (%d steps)", g.game,
                          g.layout, g.steps)
+            warm_up(self.settings.layout, self.settings.tile_px)
             runner = web.AppRunner(self.app(), handle_signals=False, access_log=None)
             await runner.setup()
+            # Everything imported so far (torch, numba, ...) leaves the garbage collector's reach: a
+            # full collection over it took 0.3 s here, a stalled tick for every live game.
+            gc.collect()
+            gc.freeze()
             site = web.TCPSite(runner, host, port)
             await site.start()
             bound = runner.addresses[0][1] if runner.addresses else port
             if ready is not None:
                 ready(f"http://{host}:{bound}/")
+            syncing = asyncio.ensure_future(self._sync_journals())
             done = asyncio.Event()
             loop = asyncio.get_running_loop()
             for sig in (signal.SIGINT, signal.SIGTERM):
@@ -342,5 +367,6 @@ class PlayServer:
             finally:
                 log.info("stopping: ending %d live game(s)", len(self.games))
                 await runner.cleanup()  # runs _on_shutdown: every game ends and is recorded
+                syncing.cancel()
         finally:
             self.close()

@@ -7,25 +7,27 @@ processes of their own the agents never stall the timer, and two of them use bot
 
 Each game's agent lives in one worker for the whole game (its belief is state). Requests go down a
 pipe and replies come back in order; the event loop reads them when the pipe is readable, so no
-thread waits on a worker. The workers start with ``spawn``: they import bnash afresh, with one
-torch thread each, and build their agents from the picklable :class:`AgentBuild`.
+thread waits on a worker. The workers are forked before the server starts any thread, so they
+start with the code the server has loaded (``bnash play`` serves after 7 s here, 14 s with
+``spawn``), and build their agents from :class:`AgentBuild`, one torch thread each.
 """
 
 from __future__ import annotations
 
 import asyncio
+import gc
 import multiprocessing
 import multiprocessing.connection
 import traceback
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from bnash.config import PlayerConfig
-from bnash.env.layouts import load_layout
+from bnash.env.layouts import Layout, load_layout
 from bnash.env.state import BatchState
 from bnash.play.game import AgentSeat, Plan
 from bnash.policies.base import Policy
@@ -51,12 +53,15 @@ class AgentBuild:
         return agent_spec(self.player, self.models_root).build(self.layout, self.model_seed, self.horizon_steps)
 
 
-def _serve(conn: multiprocessing.connection.Connection, build: AgentBuild) -> None:
+def _serve(conn: multiprocessing.connection.Connection, build: AgentBuild,
+           server_ends: list[multiprocessing.connection.Connection]) -> None:
     """A worker's loop: one request at a time, one reply each, until the pipe closes."""
     import signal
 
     import torch
 
+    for end in server_ends:
+        end.close()  # forked copies of the server's pipe ends: the worker must see EOF when the server goes
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the server's: it ends the games, then the workers
 
     from bnash.play.recording import finalize_journal, recover_journals
@@ -88,6 +93,11 @@ def _serve(conn: multiprocessing.connection.Connection, build: AgentBuild) -> No
                 reply = finalize_journal(data_dir, Path(path))
             elif kind == "recover":
                 reply = recover_journals(payload)
+            elif kind == "warm_up":
+                _warm_up(build, layout)
+                gc.collect()
+                gc.freeze()  # the loaded code and models leave the collector's reach: no plan stalls on a full collection
+                reply = None
             elif kind == "ping":
                 reply = "pong"
             else:
@@ -97,13 +107,27 @@ def _serve(conn: multiprocessing.connection.Connection, build: AgentBuild) -> No
             conn.send(("error", traceback.format_exc()))
 
 
+def _warm_up(build: AgentBuild, layout: Layout) -> None:
+    """Plan, observe and plan again once with a throwaway agent, so that the first tick of the first
+    game does not pay for loading code and compiling kernels (about a second)."""
+    from bnash.env.state import start_state
+
+    state = start_state(layout)
+    seat = AgentSeat(build.make(), 1, build.horizon_steps, np.random.default_rng(0))
+    first = seat.begin(state)
+    seat.plan(state, np.array([[4, first.action]]), state)
+
+
 class Worker:
     """One worker process and the replies it owes, oldest first."""
 
+    _server_ends: ClassVar[list[multiprocessing.connection.Connection]] = []  # every worker's pipe end in the server
+
     def __init__(self, build: AgentBuild, name: str) -> None:
-        ctx = multiprocessing.get_context("spawn")
+        ctx = multiprocessing.get_context("fork")
         self._conn, child = ctx.Pipe()
-        self.process = ctx.Process(target=_serve, args=(child, build), name=name, daemon=True)
+        Worker._server_ends.append(self._conn)
+        self.process = ctx.Process(target=_serve, args=(child, build, list(Worker._server_ends)), name=name, daemon=True)
         self.process.start()
         child.close()
         self._waiting: deque[asyncio.Future[Any]] = deque()
@@ -146,9 +170,16 @@ class Worker:
         return await future
 
     def close(self) -> None:
+        """Close the pipe: the worker's recv ends with EOFError and it returns (see :meth:`join`)."""
+        if self._conn.closed:
+            return
         if self._loop is not None:
             self._loop.remove_reader(self._conn.fileno())
-        self._conn.close()  # the worker's recv ends with EOFError and it returns
+        self._conn.close()
+        if self._conn in Worker._server_ends:
+            Worker._server_ends.remove(self._conn)
+
+    def join(self) -> None:
         self.process.join(timeout=10)
         if self.process.is_alive():
             self.process.terminate()
@@ -165,7 +196,8 @@ class WorkerPool:
         self._games: dict[str, Worker] = {}
 
     async def ready(self) -> None:
-        await asyncio.gather(*(w.call("ping") for w in [*self.agents, self.recorder]))
+        """Wait until every worker has started; the agent workers warm up their agents' code first."""
+        await asyncio.gather(*(w.call("warm_up") for w in self.agents), self.recorder.call("ping"))
 
     async def new_game(self, uid: str, seat: int, seed: int, row: list[int]) -> Plan:
         """Build the game's agent in the worker with the fewest games and plan its first action."""
@@ -194,5 +226,8 @@ class WorkerPool:
         return await self.recorder.call("recover", "", str(data_dir))
 
     def close(self) -> None:
-        for w in [*self.agents, self.recorder]:
-            w.close()
+        workers = [*self.agents, self.recorder]
+        for w in workers:
+            w.close()  # every pipe first, then wait for the workers to see EOF and return
+        for w in workers:
+            w.join()

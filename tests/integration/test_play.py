@@ -6,10 +6,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import re
-import signal
-import subprocess
-import sys
 import tempfile
 import time
 import urllib.request
@@ -27,7 +23,7 @@ from bnash.cli import main
 from bnash.data.replay import replay
 from bnash.data.trials import cache_dir, load_play_games, load_trials, parse_trials
 from bnash.env import constants as C
-from bnash.play.client import RemoteGame, play_remote
+from bnash.play.client import RemoteGame, play_remote, server_process
 from bnash.play.recording import CSV_NAME, journal_dir
 from bnash.play.scripted import QuirkyCook
 
@@ -47,7 +43,6 @@ class Server:
     url: str
     data_dir: Path
     log: Path
-    proc: subprocess.Popen[bytes]
 
     def api(self, path: str) -> Any:
         with urllib.request.urlopen(self.url + path.lstrip("/"), timeout=10) as r:
@@ -71,22 +66,9 @@ def _wait(check: Callable[[], Any], timeout_s: float, what: str) -> Any:
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     tmp = tmp_path_factory.mktemp("play")
-    log = tmp / "server.log"
-    with log.open("wb") as out:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "bnash.cli", "play", "port=0", f"tick_ms={TICK_MS}", f"horizon_steps={HORIZON}",
-             f"data_dir={tmp / 'data'}", "seed=0", "agent_processes=1"],
-            stdout=out, stderr=subprocess.STDOUT, cwd=tmp)
-
-    def ready() -> str | None:
-        assert proc.poll() is None, f"bnash play exited early:\n{log.read_text()}"
-        found = re.search(r"serving (http://127\.0\.0\.1:\d+/)", log.read_text())
-        return found.group(1) if found else None
-
-    url = _wait(ready, STARTUP_S, "bnash play to serve")
-    yield Server(url, tmp / "data", log, proc)
-    proc.send_signal(signal.SIGINT)
-    proc.wait(timeout=60)
+    overrides = [f"tick_ms={TICK_MS}", f"horizon_steps={HORIZON}", f"data_dir={tmp / 'data'}", "seed=0", "agent_processes=1"]
+    with server_process(overrides, tmp / "server.log", STARTUP_S) as (url, _):
+        yield Server(url, tmp / "data", tmp / "server.log")
 
 
 @pytest.fixture(scope="module")

@@ -69,7 +69,7 @@ def test_a_crashed_servers_journal_is_recovered_and_a_live_one_is_left_alone(tmp
     crashed = _game(tmp_path, 25, "crashed")
     assert crashed.journal is not None
     # A crash: no end line, the lock gone with the process, half a line written.
-    crashed.journal._lock.release()
+    crashed.journal._live.release()
     crashed.journal._file.write('{"kind": "step", "t": 25, "sta')
     crashed.journal._file.close()
     live = _game(tmp_path, 5, "live")

@@ -1,0 +1,161 @@
+"""How many concurrent ``bnash play`` games 2 cores sustain at 150 ms ticks with Bayes-Nash
+partners (k = 4, H = 10), and the tick jitter.
+
+One real server (``bnash play`` in its own process: the event loop, two agent workers and the
+recorder), and for each level of concurrency that many Python clients at once, each a scripted
+cook (:class:`bnash.play.scripted.QuirkyCook`) pressing keys through its own websocket, for one
+game of ``--steps`` ticks. Per level:
+
+- **tick lateness**: how long after its scheduled time each tick's state went out (the server
+  sends it with every state); the jitter figure. Target: under 20 ms.
+- **client interval jitter**: ``|interval - tick|`` between consecutive states as the clients
+  received them.
+- **agent time**: the agent's observe + act per tick, wall-clock and CPU.
+- **CPU**: the server's process tree (loop, workers, recorder) in cores, and the machine's load.
+
+A level is sustained when the 95th percentile of the lateness is under 20 ms and no tick was a
+whole tick late. The machine's 2 cores are shared with whatever else runs (training jobs here):
+the load average is printed beside every level.
+
+Writes ``benchmarks/results/<name>.json`` and ``<name>.txt`` (``--name``, default ``play_load``); prints a
+table, then one JSON line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import aiohttp
+import numpy as np
+
+from bnash.play.client import RemoteGame, play_remote, server_process
+from bnash.play.scripted import QuirkyCook
+
+RESULTS = Path(__file__).resolve().parent / "results"
+JITTER_TARGET_MS = 20.0
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def tree_cpu_s(root: int) -> float:
+    """CPU seconds (user + system) of ``root`` and every live process below it."""
+    total, parents = 0.0, {}
+    for entry in os.scandir("/proc"):
+        if entry.name.isdigit():
+            try:
+                fields = Path(f"/proc/{entry.name}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            parents[int(entry.name)] = (int(fields[1]), (int(fields[11]) + int(fields[12])) / CLK_TCK)
+    todo, seen = [root], set()
+    while todo:
+        pid = todo.pop()
+        if pid in seen or pid not in parents:
+            continue
+        seen.add(pid)
+        total += parents[pid][1]
+        todo.extend(p for p, (ppid, _) in parents.items() if ppid == pid)
+    return total
+
+
+def percentiles(values: list[float] | np.ndarray) -> dict[str, float]:
+    arr = np.asarray(values, dtype=np.float64)
+    if arr.size == 0:
+        return {}
+    return {"p50": round(float(np.percentile(arr, 50)), 2), "p95": round(float(np.percentile(arr, 95)), 2),
+            "p99": round(float(np.percentile(arr, 99)), 2), "max": round(float(arr.max()), 2)}
+
+
+def format_row(r: dict[str, Any]) -> str:
+    lat, agent = r["lateness_ms"], r["agent_ms"]
+    return (f"{r['games']:>5} {lat['p50']:>8.1f} {lat['p95']:>7.1f} {lat['p99']:>7.1f} {lat['max']:>7.1f}"
+            f" {100 * r['share_late_over_20ms']:>5.1f}% {100 * r['share_waited_for_agent']:>6.1f}%"
+            f" {r['client_interval_jitter_ms']['p95']:>14.1f}"
+            f" {agent['p50']:>7.1f}/{agent['p95']:<8.1f} {r['agent_cpu_ms']['p50']:>13.1f}"
+            f" {r['server_cores_used']:>10.2f} {r['load_average']:>5.1f}  {'yes' if r['sustained'] else 'no'}")
+
+
+async def run_level(ws_url: str, games: int, seed: int) -> list[RemoteGame]:
+    async with aiohttp.ClientSession() as session:
+        players = [play_remote(ws_url, QuirkyCook(), np.random.default_rng([seed, i]), participant=1000 + i, session=session)
+                   for i in range(games)]
+        return list(await asyncio.gather(*players))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--levels", type=int, nargs="+", default=[1, 2, 4, 6, 8, 12, 16])
+    parser.add_argument("--steps", type=int, default=100, help="ticks per game (one game per client and level)")
+    parser.add_argument("--tick-ms", type=int, default=150)
+    parser.add_argument("--agent-processes", type=int, default=2)
+    parser.add_argument("--nice", type=int, default=0,
+                        help="added to the server's niceness, e.g. -10: ahead of the machine's other jobs (root)")
+    parser.add_argument("--quick", action="store_true", help="levels 1, 4 and 8, 40 ticks each")
+    parser.add_argument("--name", default="play_load", help="results file name under benchmarks/results/")
+    args = parser.parse_args()
+    if args.quick:
+        args.levels, args.steps = [1, 4, 8], 40
+    work = Path(tempfile.mkdtemp(prefix="bnash-play-load-"))
+    overrides = [f"tick_ms={args.tick_ms}", f"horizon_steps={args.steps}", f"max_games={max(args.levels)}",
+                 f"agent_processes={args.agent_processes}", f"data_dir={work / 'data'}", "seed=0",
+                 "agent.kind=bayes_nash", "agent.types=[ppo_sp,ppo_noop0.75]", "agent.bayes_nash.k=4",
+                 "agent.bayes_nash.horizon=10"]
+    rows: list[dict[str, Any]] = []
+    title = (f"bnash play load: Bayes-Nash (k=4, H=10) partners, {args.tick_ms} ms ticks, {args.steps} ticks per game,"
+             f" {args.agent_processes} agent workers, {os.cpu_count()} cores (shared), server niceness {os.nice(0) + args.nice}")
+    print(title)
+    header = (f"{'games':>5} {'late p50':>8} {'p95':>7} {'p99':>7} {'max':>7} {'>20ms':>6} {'agent':>7} {'client jit p95':>14}"
+              f" {'agent ms p50/p95':>16} {'agent cpu p50':>13} {'cores used':>10} {'load':>5}  sustained")
+    print(header)
+    with server_process(overrides, work / "server.log", nice=args.nice) as (url, pid):
+        ws_url = url.replace("http://", "ws://") + "ws"
+        for level in args.levels:
+            cpu0, wall0, load0 = tree_cpu_s(pid), time.monotonic(), os.getloadavg()[0]
+            games = asyncio.run(run_level(ws_url, level, seed=level))
+            cores = (tree_cpu_s(pid) - cpu0) / (time.monotonic() - wall0)
+            load = (load0 + os.getloadavg()[0]) / 2
+            late = [x for g in games for x in g.lateness_ms[1:]]  # the first state goes out before the timer starts
+            waited = [x for g in games for x in g.agent_late[1:]]
+            jitter = np.concatenate([g.interval_jitter_ms(args.tick_ms) for g in games])
+            agent = [x for g in games for x in g.agent_ms[1:]]  # the first plan also loads the models
+            agent_cpu = [x for g in games for x in g.agent_cpu_ms[1:]]
+            finished = sum(1 for g in games if g.end is not None and g.end["ended"] == "finished")
+            if not late:
+                raise SystemExit(f"no game of level {level} ticked: see {work / 'server.log'}")
+            lat = percentiles(late)
+            row = {
+                "games": level, "finished": finished, "ticks": len(late), "lateness_ms": lat,
+                "share_late_over_20ms": round(float(np.mean(np.asarray(late) > JITTER_TARGET_MS)), 4),
+                "share_waited_for_agent": round(float(np.mean(waited)), 4),
+                "client_interval_jitter_ms": percentiles(jitter), "agent_ms": percentiles(agent),
+                "agent_cpu_ms": percentiles(agent_cpu), "server_cores_used": round(cores, 3), "load_average": round(load, 2),
+            }
+            row["sustained"] = bool(finished == level and lat["p95"] < JITTER_TARGET_MS and lat["max"] < args.tick_ms)
+            rows.append(row)
+            print(format_row(row), flush=True)
+    sustained = [r["games"] for r in rows if r["sustained"]]
+    best = max(sustained) if sustained else 0
+    at4 = next((r for r in rows if r["games"] == 4), rows[-1])
+    summary = {
+        "tick_ms": args.tick_ms, "steps_per_game": args.steps, "agent": "bayes_nash k=4 H=10 [ppo_sp, ppo_noop0.75]",
+        "agent_processes": args.agent_processes, "server_niceness": os.nice(0) + args.nice, "max_sustained_games": best,
+        "all_levels_up_to_max_sustained": all(r["sustained"] for r in rows if r["games"] <= best),
+        "jitter_p95_ms_at_4_games": at4["lateness_ms"]["p95"], "jitter_max_ms_at_4_games": at4["lateness_ms"]["max"],
+        "agent_ms_p50_at_4_games": at4["agent_ms"]["p50"], "levels": rows,
+    }
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / f"{args.name}.json").write_text(json.dumps(summary, indent=2))
+    (RESULTS / f"{args.name}.txt").write_text("\n".join([title, header, *map(format_row, rows)]) + "\n")
+    print(f"sustained at {args.tick_ms} ms ticks (lateness p95 < {JITTER_TARGET_MS:g} ms, no tick a whole tick late):"
+          f" up to {best} concurrent games")
+    print(json.dumps({k: v for k, v in summary.items() if k != "levels"}))
+
+
+if __name__ == "__main__":
+    main()
