@@ -100,7 +100,7 @@ def main() -> None:
                     wait.until(expected_conditions.presence_of_element_located((By.XPATH, RUNS_TABLE_XPATH)))
                 except TimeoutException:
                     driver.save_screenshot(str(out / "mlflow_timeout.png"))
-                    raise RuntimeError(f"the runs table did not appear; the page is in {out / 'mlflow_timeout.png'}")
+                    raise RuntimeError(f"the runs table did not appear; the page is in {out / 'mlflow_timeout.png'}") from None
                 time.sleep(3)  # let the table fill in
                 opened_on_runs = "Send your first trace" not in driver.page_source
                 path = out / "mlflow_runs_table.png"
