@@ -18,6 +18,11 @@ partner:
   kind: fixed
   policy: bnash/models/${env.layout}/bc_s${seed}.pt
   noop_prob: 0.0
+  # Carroll et al.'s schedule scaled to the 2M-step budget: self-play only for the first 133k steps,
+  # then the share of episodes with BC rises linearly to 1 at the end (their 2e5 and 6e6 of 6e6).
+  # The shipped PPO_BC was trained with it (benchmarks/ppo_bc_schedules.py: 168.7 ± 2.2 with BC,
+  # against 165.0 ± 3.4 with BC in every episode, within noise). [] puts BC in every episode.
+  share_schedule: [[0, 0], [133000, 0], [2000000, 1]]
 
 hydra:
   run:
