@@ -1,7 +1,8 @@
 """What each part of the Bayes-Nash agent adds: ablations against H_proxy and PPO_SP on cramped_room.
 
 Every agent plays the same (seed, position) units as ``bnash evaluate`` (episodes seeded by the
-unit, model seed 0, both player positions), so the rows are paired and comparable:
+unit, both player positions; model seed 0 for every episode seed, the only one shipped for every
+model), so the rows are paired and comparable:
 
 - the single policies: PPO_SP, PPO_noop^0.75 (the ingredients of the paper's type set without
   human data; the better of the two is "best single"), PPO_BC (built from human data);
@@ -43,14 +44,22 @@ PAPER_TYPES = ["ppo_sp", "ppo_noop0.75"]
 DEFAULT = BayesNashSettings()
 
 
+# Only training seed 0 is shipped for most models: every episode seed plays seed 0's models.
+MODEL_SEED = 0
+
+
 def bayes_nash(name: str, types: list[str] = PAPER_TYPES, **settings: Any) -> AgentSpec:
-    return AgentSpec(name=name, bayes_nash=dataclasses.replace(DEFAULT, **settings), types=list(types))
+    return AgentSpec(name=name, bayes_nash=dataclasses.replace(DEFAULT, **settings), types=list(types),
+                     fallback_model_seed=MODEL_SEED)
+
+
+def policy(name: str, spec: str) -> AgentSpec:
+    return AgentSpec(name, policy=spec, fallback_model_seed=MODEL_SEED)
 
 
 def agents_against(partner: str) -> list[AgentSpec]:
     """The rows of the table for one partner."""
-    rows = [AgentSpec("PPO_SP", policy="ppo_sp"), AgentSpec("PPO_noop0.75", policy="ppo_noop0.75"),
-            AgentSpec("PPO_BC", policy="ppo_bc"),
+    rows = [policy("PPO_SP", "ppo_sp"), policy("PPO_noop0.75", "ppo_noop0.75"), policy("PPO_BC", "ppo_bc"),
             bayes_nash("Bayes-Nash (default: leaf values)"),
             bayes_nash("  without leaf values (the paper's game)", leaf_value="none"),
             bayes_nash("  k = 1 (type switching, no game)", ablation="k1"),
@@ -93,7 +102,7 @@ def run(args: argparse.Namespace, seeds: list[int], per_unit: int) -> None:
     results: dict[str, dict[str, Any]] = {}
     curves: dict[str, np.ndarray] = {}
     for partner_spec in args.partners.split(","):
-        partner = AgentSpec(partner_spec, policy=partner_spec)
+        partner = policy(partner_spec, partner_spec)
         results[partner_spec] = {}
         for agent in agents_against(partner_spec):
             t0 = time.time()
