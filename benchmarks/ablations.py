@@ -86,7 +86,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="2 seeds x 2 episodes per pairing")
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--episodes-per-seed", type=int, default=20, help="even: half in each position")
-    parser.add_argument("--partners", default="h_proxy,ppo_sp,noop(ppo_sp,0.75)")
+    parser.add_argument("--partners", default="h_proxy;ppo_sp;noop(ppo_sp,0.75)", help="separated by ;")
     parser.add_argument("--num-cpus", type=int, default=2)
     args = parser.parse_args()
     seeds = list(range(2 if args.quick else args.seeds))
@@ -101,7 +101,7 @@ def run(args: argparse.Namespace, seeds: list[int], per_unit: int) -> None:
     table: list[dict[str, Any]] = []
     results: dict[str, dict[str, Any]] = {}
     curves: dict[str, np.ndarray] = {}
-    for partner_spec in args.partners.split(","):
+    for partner_spec in args.partners.split(";"):
         partner = policy(partner_spec, partner_spec)
         results[partner_spec] = {}
         for agent in agents_against(partner_spec):
