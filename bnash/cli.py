@@ -178,14 +178,17 @@ def train_bc(cfg: DictConfig) -> None:
 def evaluate(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
 
-    from bnash import sweeps
+    from bnash import sweeps, tracking
     from bnash.evaluate.experiment import check_players, evaluate_command, player_spec
-    from bnash.train.ray_session import ray_session
+    from bnash.train.ray_session import check_ray_config, ray_session
 
     conf = _to_object(cfg)
     assert isinstance(conf, EvaluateConfig)
+
     def check() -> None:
         conf.env.check()
+        check_ray_config(conf.ray)
+        tracking.check_root(conf.tracking.root)
         players = [player_spec(p, conf.models_root, conf.fallback_model_seed) for p in (conf.agent, conf.partner)]
         check_players(conf.env.layout, players, conf.seeds, conf.episodes_per_seed)
 
@@ -208,16 +211,20 @@ def _player(node: object) -> PlayerConfig:
 
 @hydra.main(config_path=CONF_DIR, config_name="experiment", version_base="1.3")
 def experiment(cfg: DictConfig) -> None:
+    from bnash import tracking
     from bnash.evaluate.experiment import experiment_command, experiment_specs
-    from bnash.train.ray_session import ray_session
+    from bnash.train.ray_session import check_ray_config, ray_session
 
     conf = _to_object(cfg)
     assert isinstance(conf, ExperimentConfig)
     # OmegaConf leaves the players inside dict-of-list nodes untyped: type them against the schema.
     conf.conditions = {c: [_player(a) for a in agents] for c, agents in conf.conditions.items()}
     conf.partners = {n: _player(p) for n, p in conf.partners.items()}
+
     def check() -> Any:
         conf.env.check()
+        check_ray_config(conf.ray)
+        tracking.check_root(conf.tracking.root)
         return experiment_specs(conf)
 
     specs = _fail_fast("experiment", check)

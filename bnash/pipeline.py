@@ -22,12 +22,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from bnash import tracking
 from bnash.config import BCTrainConfig, PipelineConfig, PPOTrainConfig
 from bnash.data.fetch import check_layouts, fetch_human_data
 from bnash.data.trials import HumanDataError, available_layouts, cache_dir
 from bnash.env.layouts import load_layout
 from bnash.train.population import check_population, member_config, member_name, train_population
 from bnash.train.ppo import PROGRESS_FILE, TrainingError, check_config, train_ppo
+from bnash.train.ray_session import check_ray_config
 
 STAGES = ("sp", "noop", "bc", "ppo_bc")
 
@@ -105,6 +107,7 @@ def _check_experiment(cfg: PipelineConfig) -> None:
 
     exp = cfg.experiment
     exp.env.check("experiment.env")
+    tracking.check_root(exp.tracking.root)
     check_players(load_layout(cfg.layout).name, [], list(cfg.seeds), exp.episodes_per_seed)
     if not exp.partners or not exp.conditions:
         raise ValueError("experiment needs at least one partner and one condition")
@@ -127,6 +130,7 @@ def check_pipeline(cfg: PipelineConfig) -> None:
             is allowed.
     """
     load_layout(cfg.layout)  # LayoutError lists the known layouts
+    check_ray_config(cfg.ray)
     if not cfg.seeds:
         raise ValueError("seeds is empty: give at least one training seed")
     if len(set(cfg.seeds)) != len(cfg.seeds):

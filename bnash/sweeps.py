@@ -17,6 +17,7 @@ from __future__ import annotations
 import atexit
 import hashlib
 import os
+import sys
 from typing import Any
 
 from hydra.experimental.callback import Callback
@@ -52,6 +53,19 @@ class MlflowSweepCallback(Callback):
         params = {"sweep.params": str(dict(config.hydra.sweeper.get("params") or {}))}
         identity = "\n".join([name, params["sweep.params"], job_key(list(config.hydra.overrides.task))])
         digest = hashlib.sha1(identity.encode()).hexdigest()
+        # Hydra turns a callback's exception into a mere warning: a bad setting ends the sweep here,
+        # before its parent run opens.
+        try:
+            tracking.check_root(self.root)
+        except tracking.TrackingError as err:
+            sys.exit(f"bnash sweep: {err}")
+        launcher = OmegaConf.select(config, "hydra.launcher")
+        if launcher is not None and str(launcher.get("_target_", "")).endswith(".BnashRayLauncher"):
+            from hydra.utils import instantiate
+
+            problem = instantiate(launcher).problem()
+            if problem:
+                sys.exit(f"hydra.launcher: {problem}")
         tracking.configure(self.root)  # heals the runs a killed earlier attempt left RUNNING
         resume = None
         if OmegaConf.select(config, "skip_finished", default=False):

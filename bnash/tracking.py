@@ -23,6 +23,7 @@ import signal
 import socket
 import subprocess
 import time
+import urllib.request
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -40,6 +41,7 @@ OWNER_ID_TAG = "bnash.owner_id"  # boot id and start time of that process: a reu
 HEALED_TAG = "bnash.healed"  # why heal() ended the run
 END_REASON_TAG = "bnash.end_reason"  # why a run ended FAILED: the exception, the signal or Ctrl-C
 _LOCK_TIMEOUT_S = 120  # waiting longer for another process's first use of the store means it is stuck
+_HEALTH_TIMEOUT_S = 5.0  # a tracking server that does not answer /health in this time is taken as down
 _MAX_SEARCH = 50_000  # MLflow's largest page of a search
 _ready: set[str] = set()  # tracking URIs this process has created (if needed) and healed
 
@@ -55,6 +57,30 @@ def tracking_uri(root: str | Path = DEFAULT_ROOT) -> str:
     root = Path(root).resolve()
     root.mkdir(parents=True, exist_ok=True)
     return f"sqlite:///{root / 'mlflow.db'}"
+
+
+class TrackingError(ValueError):
+    """The tracking store cannot be used: the folder is a file, the server does not answer, ..."""
+
+
+def check_root(root: str | Path) -> None:
+    """Raise TrackingError, naming ``root`` and what is wrong, unless runs can be written there:
+    a folder that is or can be made, or a server that answers (checked in a few seconds, where
+    MLflow's own client would retry for minutes)."""
+    if _is_server(root):
+        url = f"{str(root).rstrip('/')}/health"
+        try:
+            with urllib.request.urlopen(url, timeout=_HEALTH_TIMEOUT_S):
+                return
+        except (OSError, ValueError) as err:
+            raise TrackingError(f"tracking.root {root}: no MLflow server answers at {url} ({err}); start it"
+                                " (`mlflow server ...`) or give a folder") from err
+    path = Path(root).expanduser().resolve()
+    if path.exists() and not path.is_dir():
+        raise TrackingError(f"tracking.root {str(root)!r} is a file, not a folder")
+    existing = next(p for p in (path, *path.parents) if p.exists())  # the folder that will hold it
+    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        raise TrackingError(f"tracking.root {str(root)!r} cannot be written: {existing} is not a writable folder")
 
 
 def _store_lock(root: str | Path) -> contextlib.AbstractContextManager[Any]:

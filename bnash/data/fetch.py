@@ -294,6 +294,9 @@ def fetch_human_data(
     already in it stay.
     """
     names = check_layouts(layouts)  # before any download
+    target = next(p for p in (Path(data_dir).resolve(), *Path(data_dir).resolve().parents) if p.exists())
+    if not target.is_dir():
+        raise HumanDataError(f"data_dir {str(data_dir)!r} cannot hold the cache: {target} is a file, not a folder")
     if source_path is not None and not Path(source_path).exists():
         raise HumanDataError(f"source_path {str(source_path)!r} does not exist; give {SDIST_NAME} or a folder with the pickles")
     with tempfile.TemporaryDirectory(prefix="bnash-fetch-") as tmp:

@@ -53,6 +53,7 @@ from bnash.train.multiagent_env import (
     set_partner_share_on_runner,
     set_shaping_factor_on_runner,
 )
+from bnash.train.ray_session import check_ray_config
 
 LEARNER, PARTNER, SHARED = "learner", "partner", "shared"
 PROGRESS_FILE = "progress.json"
@@ -329,6 +330,35 @@ def _without_pending(cfg: PPOTrainConfig, pending: Collection[str]) -> PPOTrainC
     return dataclasses.replace(cfg, partner=partner, init_from=init_from)
 
 
+def _check_numbers(cfg: PPOTrainConfig) -> None:
+    """The PPO settings RLlib would otherwise take (a negative lr trains) or reject from deep inside."""
+    p = cfg.train
+    ranges = [
+        ("lr", p.lr, p.lr > 0, "a positive number"),
+        ("gamma", p.gamma, 0 < p.gamma <= 1, "in (0, 1]"),
+        ("gae_lambda", p.gae_lambda, 0 <= p.gae_lambda <= 1, "in [0, 1]"),
+        ("clip_param", p.clip_param, p.clip_param > 0, "a positive number"),
+        ("grad_clip", p.grad_clip, p.grad_clip > 0, "a positive number"),
+        ("vf_loss_coeff", p.vf_loss_coeff, p.vf_loss_coeff >= 0, "a number >= 0"),
+        ("vf_clip_param", p.vf_clip_param, p.vf_clip_param > 0, "a positive number"),
+        ("kl_coeff", p.kl_coeff, p.kl_coeff >= 0, "a number >= 0"),
+        ("entropy_coeff_start", p.entropy_coeff_start, p.entropy_coeff_start >= 0, "a number >= 0"),
+        ("entropy_coeff_end", p.entropy_coeff_end, p.entropy_coeff_end >= 0, "a number >= 0"),
+        ("entropy_anneal_env_steps", p.entropy_anneal_env_steps, p.entropy_anneal_env_steps >= 0, "a number >= 0"),
+        ("shaping_anneal_env_steps", p.shaping_anneal_env_steps, p.shaping_anneal_env_steps >= 0, "a number >= 0"),
+        ("num_cpus_per_env_runner", p.num_cpus_per_env_runner, p.num_cpus_per_env_runner > 0, "a positive number"),
+    ]
+    for name, value, ok, allowed in ranges:
+        if not ok or not math.isfinite(value):
+            raise TrainingError(f"train.{name} must be {allowed}, got {value}")
+    if not cfg.model.hidden or min(cfg.model.hidden) < 1:
+        raise TrainingError(f"model.hidden must list positive layer widths, got {list(cfg.model.hidden)}")
+    if cfg.env.observation == "grid" and (not cfg.model.conv_filters or min(cfg.model.conv_filters) < 1):
+        raise TrainingError(f"model.conv_filters must list positive filter counts, got {list(cfg.model.conv_filters)}")
+    if cfg.torch_threads < 1:
+        raise TrainingError(f"torch_threads must be at least 1, got {cfg.torch_threads}")
+
+
 def check_config(cfg: PPOTrainConfig, pending: Collection[str] = ()) -> None:
     """Fail fast, before Ray starts, on a bad value; the message names it and what is allowed.
 
@@ -340,8 +370,11 @@ def check_config(cfg: PPOTrainConfig, pending: Collection[str] = ()) -> None:
     load_layout(cfg.env.layout)  # raises LayoutError listing the known layouts
     try:
         cfg.env.check()
+        check_ray_config(cfg.ray)
+        tracking.check_root(cfg.tracking.root)
     except ValueError as err:
         raise TrainingError(str(err)) from err
+    _check_numbers(cfg)
     if cfg.checkpoint_every_iterations < 1:
         raise TrainingError(f"checkpoint_every_iterations must be at least 1, got {cfg.checkpoint_every_iterations}")
     if cfg.eval_episodes < 1:

@@ -113,6 +113,24 @@ def start_local_ray(num_cpus: int | None, temp_dir: str | None = None, **init_kw
     return session
 
 
+_MAX_SOCKET_PATH = 107  # bytes of a Unix socket path (sun_path), which Ray's raylet and plasma store use
+_SOCKET_SUFFIX = len("/session_2026-01-01_00-00-00_000000_1234567/sockets/plasma_store")
+
+
+def check_ray_config(cfg: RayConfig, key: str = "ray") -> None:
+    """Raise ValueError naming a bad Ray setting and what is allowed, before Ray starts."""
+    if cfg.address is not None and not cfg.address.strip():
+        raise ValueError(f"{key}.address is empty: give HEAD_IP:6379, auto, or null for a local Ray")
+    if cfg.address is None and cfg.num_cpus is not None and cfg.num_cpus < 1:
+        raise ValueError(f"{key}.num_cpus must be at least 1 (or null: all of the machine's), got {cfg.num_cpus}")
+    if cfg.address is None and cfg.temp_dir is not None:
+        room = _MAX_SOCKET_PATH - _SOCKET_SUFFIX
+        path = os.path.abspath(os.path.expanduser(cfg.temp_dir))
+        if len(path.encode()) > room:
+            raise ValueError(f"{key}.temp_dir {path!r} is {len(path.encode())} bytes long; Ray puts Unix sockets under"
+                             f" it, whose paths must stay within {_MAX_SOCKET_PATH} bytes: give one of at most {room}")
+
+
 @contextlib.contextmanager
 def ray_session(cfg: RayConfig, torch_threads: int = 1) -> Iterator[None]:
     """``ray.init`` as ``cfg`` says, shut down afterwards (unless Ray was already running).

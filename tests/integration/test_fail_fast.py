@@ -64,12 +64,24 @@ def test_pipeline_checks_every_stage_before_the_first(tmp_path: Path) -> None:
         (["train", "sp", "env.horizon_steps=-1"], "bnash train sp: env.horizon_steps must be a positive number"),
         (["train", "sp", "checkpoint_every_iterations=0"], "checkpoint_every_iterations must be at least 1"),
         (["data", "replay", "layouts=[nowhere]"], "bnash data replay: unknown layout 'nowhere'"),
-        (["data", "replay", "splits=[valid]"], "splits must list some of train, test, got ['valid']"),
+        (["data", "replay", "splits=[valid]"], "bnash data replay: splits must list some of train, test"),
         (["data", "fetch", "layouts=[nowhere]"], "bnash data fetch: unknown layout 'nowhere'"),
+        (["train", "sp", "train.lr=-1"], "bnash train sp: train.lr must be a positive number, got -1.0"),
+        (["train", "sp", "ray.num_cpus=0"], "ray.num_cpus must be at least 1"),
+        (["evaluate", "tracking.root=http://127.0.0.1:9"], "no MLflow server answers at http://127.0.0.1:9/health"),
+        (["evaluate", "+sweep=smoke", "hydra.launcher.num_cpus=0"], "hydra.launcher: num_cpus must be at least 1"),
     ],
 )
 def test_a_bad_value_is_one_line_before_any_work(args: list[str], message: str, tmp_path: Path) -> None:
     root = tmp_path / "mlruns"
-    _fails([*args, f"hydra.run.dir={tmp_path / 'h'}", *([f"tracking.root={root}"] if args[0] != "data" else
-                                                        [f"data_dir={tmp_path / 'data'}"])], message)
+    where = f"data_dir={tmp_path / 'data'}" if args[0] == "data" else f"tracking.root={root}"
+    hydra = f"hydra.sweep.dir={tmp_path / 'h'}" if "+sweep=smoke" in args else f"hydra.run.dir={tmp_path / 'h'}"
+    _fails([*args, *([] if any(a.startswith("tracking.root=") for a in args) else [where]), hydra], message)
     assert not root.exists()  # no MLflow run was opened
+
+
+def test_a_tracking_root_that_is_a_file_is_named(tmp_path: Path) -> None:
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    for args in (["evaluate"], ["train", "sp"]):
+        _fails([*args, f"tracking.root={afile}", f"hydra.run.dir={tmp_path / 'h'}"], "is a file, not a folder")

@@ -16,6 +16,7 @@ annotations.
 import copy
 import logging
 import os
+import sys
 import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -83,6 +84,10 @@ def _execute_job(
             job_dir_key="hydra.sweep.dir",
             job_subdir_key="hydra.sweep.subdir",
         )
+    except SystemExit as stop:
+        # A command's one-line refusal (a bad value): the job failed, and the worker must live on,
+        # not die with it. Hydra re-raises it in the driver once the batch is done.
+        ret = _failed_return(sweep_config, stop)
     finally:
         os.chdir(worker_cwd)
     _make_shippable(ret)
@@ -100,7 +105,9 @@ def _make_shippable(ret: JobReturn) -> None:
 
     value = ret._return_value
     job_num = OmegaConf.select(ret.hydra_cfg, "hydra.job.num") if ret.hydra_cfg is not None else None
-    if ret.status == JobStatus.FAILED and isinstance(value, BaseException):
+    if ret.status == JobStatus.FAILED and isinstance(value, SystemExit):
+        log.error("Job #%s (%s) failed: %s", job_num, " ".join(ret.overrides or []), value)
+    elif ret.status == JobStatus.FAILED and isinstance(value, BaseException):
         trace = "".join(traceback.format_exception(value))
         log.error("Job #%s (%s) failed:\n%s", job_num, " ".join(ret.overrides or []), trace)
         value.add_note(f"Traceback in the Ray worker (pid {os.getpid()}):\n{trace}")
@@ -171,6 +178,9 @@ class BnashRayLauncher(Launcher):
 
         if not job_overrides:
             return []
+        problem = self.problem()
+        if problem:
+            sys.exit(f"hydra.launcher: {problem}")
         # Made absolute here, in the driver: a relative sweep dir would otherwise be taken relative
         # to the folder of each worker, which on another node is wherever its `ray start` ran.
         sweep_dir = os.path.abspath(str(self.config.hydra.sweep.dir))
@@ -195,6 +205,24 @@ class BnashRayLauncher(Launcher):
         finally:
             if stop_ray is not None:
                 stop_ray()
+
+    def problem(self) -> str | None:
+        """What in these settings would keep the jobs from running (on a local Ray, they would wait
+        forever for CPUs); None if nothing. Checked before any job starts."""
+        if self.num_cpus_per_job <= 0:
+            return f"num_cpus_per_job must be positive, got {self.num_cpus_per_job}"
+        if self.address is not None:
+            return None
+        from bnash.config import RayConfig
+        from bnash.train.ray_session import check_ray_config
+
+        try:
+            check_ray_config(RayConfig(address=None, num_cpus=self.num_cpus, temp_dir=self.temp_dir), "hydra.launcher")
+        except ValueError as err:
+            return str(err).removeprefix("hydra.launcher.")
+        if self.num_cpus is not None and self.num_cpus_per_job > self.num_cpus:
+            return f"num_cpus_per_job ({self.num_cpus_per_job:g}) exceeds num_cpus ({self.num_cpus}): no job could start"
+        return None
 
     def _init_ray(self) -> Callable[[], None] | None:
         """Start or join Ray unless it is already up; returns how to stop what this launcher started."""
