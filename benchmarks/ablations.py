@@ -117,6 +117,9 @@ def run(args: argparse.Namespace, seeds: list[int], per_unit: int) -> None:
                           "true type on top": f"{diag['true_type_top_share']:.1%}" if "true_type_top_share" in diag else ""})
             print(f"{partner_spec:>18} | {agent.name:<42} | {mean:6.1f} ± {stderr:4.1f} | {time.time() - t0:5.0f} s",
                   flush=True)
+            if not args.quick:  # as it goes: a long run that is stopped keeps its finished rows
+                RESULTS.mkdir(exist_ok=True)
+                (RESULTS / "ablations_partial.json").write_text(json.dumps(results, indent=1, default=float))
             if agent.name.startswith("Bayes-Nash") and agent.bayes_nash and agent.bayes_nash.true_type:
                 curves[f"{partner_spec} (true type {agent.bayes_nash.true_type})"] = belief_top_curve(
                     result, agent.bayes_nash.true_type)
@@ -151,6 +154,7 @@ def run(args: argparse.Namespace, seeds: list[int], per_unit: int) -> None:
              "summary": line}, indent=1, default=float))
         if curves:
             belief_accuracy_png(curves, RESULTS / "belief_accuracy.png")
+        (RESULTS / "ablations_partial.json").unlink(missing_ok=True)
     print(json.dumps(line))
 
 
