@@ -139,11 +139,22 @@ def server_process(overrides: list[str], log_path: Path, startup_s: float = 180.
                    nice: int = 0) -> Iterator[tuple[str, int]]:
     """Run ``bnash play port=0 <overrides>`` in its own process, its output in ``log_path``; yield
     its URL and pid once it serves, and stop it with SIGINT on exit (every live game is recorded).
-    ``nice`` is added to the server's niceness (negative: ahead of other processes; needs root)."""
+
+    ``nice`` (negative needs root) puts the server ahead of the machine's other jobs: it gets a
+    session of its own, and so a scheduler autogroup of its own where the kernel has them, whose
+    niceness is set too (with autogroups a process's own niceness only ranks it within its group).
+    """
+
+    def prioritise() -> None:
+        os.nice(nice)
+        with contextlib.suppress(OSError):
+            Path("/proc/self/autogroup").write_text(str(nice))
+
     log_path.parent.mkdir(parents=True, exist_ok=True)
     with log_path.open("wb") as out:
         proc = subprocess.Popen([sys.executable, "-m", "bnash.cli", "play", "port=0", *overrides], stdout=out,
-                                stderr=subprocess.STDOUT, preexec_fn=(lambda: os.nice(nice)) if nice else None)
+                                stderr=subprocess.STDOUT, start_new_session=bool(nice),
+                                preexec_fn=prioritise if nice else None)
     try:
         end = time.monotonic() + startup_s
         while True:

@@ -53,6 +53,7 @@ function setup(hello) {
 }
 
 function showState(msg) {
+  bnash.lastState = msg;
   if (!bnash.playing) { bnash.playing = true; overlay(null); }
   if (msg.frame) $("frame").src = msg.frame;
   $("score").textContent = msg.score;
