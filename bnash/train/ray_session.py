@@ -12,7 +12,9 @@ A local instance (:func:`start_local_ray`) is private to this machine and to thi
 - **Tied to the driver.** A watchdog process (:mod:`bnash.train.ray_watchdog`) ends every process
   of the session once the driver is gone, however it died (a SIGKILL included).
 
-A cluster (``cfg.address``) binds where its ``ray start`` said: see ``launchers/README.md``.
+A cluster (``cfg.address``) binds where its ``ray start`` said: see ``launchers/README.md``. A
+one-machine cluster on loopback (``HEAD_IP=127.0.0.1 launchers/cluster/start_head.sh``) is joined
+at ``127.0.0.1:PORT`` in the same single-machine mode.
 """
 
 from __future__ import annotations
@@ -131,6 +133,14 @@ def check_ray_config(cfg: RayConfig, key: str = "ray") -> None:
                              f" it, whose paths must stay within {_MAX_SOCKET_PATH} bytes: give one of at most {room}")
 
 
+def connect_ray(address: str, **init_kwargs: Any) -> None:
+    """``ray.init(address=...)``; a loopback address is kept loopback (see the module doc)."""
+    host = address.rsplit(":", 1)[0].strip("[]")
+    loopback = host in ("localhost", "::1") or host.startswith("127.")
+    with _single_machine_mode() if loopback else contextlib.nullcontext():
+        ray.init(address=address, **init_kwargs)
+
+
 @contextlib.contextmanager
 def ray_session(cfg: RayConfig, torch_threads: int = 1) -> Iterator[None]:
     """``ray.init`` as ``cfg`` says, shut down afterwards (unless Ray was already running).
@@ -146,7 +156,7 @@ def ray_session(cfg: RayConfig, torch_threads: int = 1) -> Iterator[None]:
     env_vars |= {k: v for k, v in os.environ.items() if k.startswith("BNASH_")}
     runtime_env = {"env_vars": env_vars}
     if cfg.address is not None:
-        ray.init(address=cfg.address, include_dashboard=False, runtime_env=runtime_env, log_to_driver=True)
+        connect_ray(cfg.address, include_dashboard=False, runtime_env=runtime_env, log_to_driver=True)
         try:
             yield
         finally:

@@ -1,12 +1,18 @@
 #!/usr/bin/env bash
 # Join this machine to a running Ray cluster as a worker node.
 #
+# Like the head, a worker node listens on every interface (Ray has no authentication): firewall its
+# ports to the cluster's own addresses (launchers/README.md, "Network exposure").
+#
 # Usage: launchers/cluster/start_worker.sh HEAD_IP:PORT [extra `ray start` flags...]
 # Settings (environment variables):
 #   NUM_CPUS      CPUs this node offers to jobs (default: all of them, from nproc)
 #   NODE_IP       the address the other nodes reach this one at (default: Ray's guess)
 #   RAY_TEMP_DIR  this node's Ray session folder (default: Ray's own, /tmp/ray)
 #   RAY           the ray executable: the one of the venv bnash is installed in (default: ray on PATH)
+# Fixed ports, as on the head: NODE_MANAGER_PORT (6380), OBJECT_MANAGER_PORT (6381),
+#   RUNTIME_ENV_AGENT_PORT (6382), DASHBOARD_AGENT_GRPC_PORT (6383), DASHBOARD_AGENT_LISTEN_PORT (6384),
+#   METRICS_EXPORT_PORT (6385), MIN_WORKER_PORT..MAX_WORKER_PORT (10002..10199)
 set -euo pipefail
 
 if [[ $# -lt 1 ]]; then
@@ -18,7 +24,13 @@ shift
 NUM_CPUS="${NUM_CPUS:-$(nproc)}"
 RAY="${RAY:-ray}"
 
-args=(start --address="$HEAD_ADDRESS" --num-cpus="$NUM_CPUS" --disable-usage-stats)
+args=(start --address="$HEAD_ADDRESS" --num-cpus="$NUM_CPUS" --disable-usage-stats
+      --node-manager-port="${NODE_MANAGER_PORT:-6380}" --object-manager-port="${OBJECT_MANAGER_PORT:-6381}"
+      --runtime-env-agent-port="${RUNTIME_ENV_AGENT_PORT:-6382}"
+      --dashboard-agent-grpc-port="${DASHBOARD_AGENT_GRPC_PORT:-6383}"
+      --dashboard-agent-listen-port="${DASHBOARD_AGENT_LISTEN_PORT:-6384}"
+      --metrics-export-port="${METRICS_EXPORT_PORT:-6385}"
+      --min-worker-port="${MIN_WORKER_PORT:-10002}" --max-worker-port="${MAX_WORKER_PORT:-10199}")
 if [[ -n "${NODE_IP:-}" ]]; then
     args+=(--node-ip-address="$NODE_IP")
 fi

@@ -230,12 +230,13 @@ class BnashRayLauncher(Launcher):
 
         if ray.is_initialized():
             return None
+        from bnash.train.ray_session import connect_ray, start_local_ray
+
         if self.address is not None:
-            ray.init(address=self.address, log_to_driver=True)
+            connect_ray(self.address, log_to_driver=True)
             return ray.shutdown
         # The same local Ray as every bnash command: a fresh instance (never whatever $RAY_ADDRESS
         # or the last `ray start` points at), on 127.0.0.1 only, whose processes end with the driver.
-        from bnash.train.ray_session import start_local_ray
 
         return start_local_ray(self.num_cpus, self.temp_dir, log_to_driver=True).stop
 
