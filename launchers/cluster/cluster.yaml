@@ -60,7 +60,8 @@ worker_setup_commands: []
 # These nodes belong to the cluster alone: `ray stop` stops every Ray process on the machine.
 head_start_ray_commands:
     - ~/bnash-venv/bin/ray stop
-    - ulimit -c unlimited; ~/bnash-venv/bin/ray start --head --port=6379 --include-dashboard=false --disable-usage-stats --autoscaling-config=~/ray_bootstrap_config.yaml
+    # the bnash script: fixed ports, for the firewall rules of launchers/README.md ("Network exposure")
+    - ulimit -c unlimited; RAY=~/bnash-venv/bin/ray ~/bnash/launchers/cluster/start_head.sh --autoscaling-config=~/ray_bootstrap_config.yaml
 worker_start_ray_commands:
     - ~/bnash-venv/bin/ray stop
-    - ~/bnash-venv/bin/ray start --address=$RAY_HEAD_IP:6379 --disable-usage-stats
+    - RAY=~/bnash-venv/bin/ray ~/bnash/launchers/cluster/start_worker.sh $RAY_HEAD_IP:6379
