@@ -65,8 +65,8 @@ CSV_COLUMNS: Final = (
     "bnash_game", "bnash_uid", "bnash_human_seat", "bnash_agent", "bnash_tick_ms", "bnash_ended",
 )
 #: How a game ended (its ``ended``): played to the last step, its tab closed, the server stopped, its agent
-#: failed, or finalized from the journal a crashed server left.
-ENDINGS: Final = ("finished", "disconnected", "server_stopped", "agent_failed", "recovered")
+#: failed, the server failed, or finalized from the journal a crashed server left.
+ENDINGS: Final = ("finished", "disconnected", "server_stopped", "agent_failed", "server_error", "recovered")
 
 _finalize_lock = threading.Lock()  # one finalize at a time in this process; FileLock covers other processes
 

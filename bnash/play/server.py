@@ -85,7 +85,7 @@ class ServerStats:
     ignored_messages: int = 0
     overruns: int = 0  # ticks more than one tick late (the schedule moved on)
     agent_late_ticks: int = 0  # ticks that waited for the agent's plan
-    errors: int = 0  # games ended by a failed worker
+    errors: int = 0  # games ended by a failed worker or a server error
     lateness_ms: deque[float] = field(default_factory=lambda: deque(maxlen=STATS_WINDOW_TICKS))
     agent_ms: deque[float] = field(default_factory=lambda: deque(maxlen=STATS_WINDOW_TICKS))
     agent_cpu_ms: deque[float] = field(default_factory=lambda: deque(maxlen=STATS_WINDOW_TICKS))
@@ -170,6 +170,8 @@ class PlayServer:
         ignored = 0
         try:
             async for msg in ws:
+                if msg.type == WSMsgType.ERROR:
+                    break  # the connection failed: as good as closed
                 message = self._parse(msg, peer)
                 kind = None if message is None else message.get("type")
                 playing = task is not None and not task.done()
@@ -189,7 +191,9 @@ class PlayServer:
                         game.ignored_messages += 1
         finally:
             if game is not None and task is not None and not task.done():
-                self._stops[game.uid].set()  # the tab is gone: end its game, keep its trial
+                stop = self._stops.get(game.uid)
+                if stop is not None:
+                    stop.set()  # the tab is gone: end its game, keep its trial
                 await task
         log.info("connection from %s closed (%d malformed messages ignored)", peer, ignored)
         return ws
@@ -198,8 +202,7 @@ class PlayServer:
     def _parse(msg: Any, peer: str | None) -> dict[str, Any] | None:
         """The message as a dict, or None (logged) if it is not a JSON object."""
         if msg.type != WSMsgType.TEXT:
-            if msg.type in (WSMsgType.BINARY, WSMsgType.ERROR):
-                log.warning("ignored a %s websocket message from %s", msg.type.name, peer)
+            log.warning("ignored a %s websocket message from %s", msg.type.name, peer)
             return None
         try:
             message = json.loads(msg.data)
@@ -279,6 +282,10 @@ class PlayServer:
         except (ConnectionResetError, RuntimeError) as err:  # aiohttp raises these for a socket that closed mid-send
             ended = "disconnected"
             log.info("game %s: connection lost (%s)", game.uid, err)
+        except Exception:
+            ended = "server_error"
+            self.stats.errors += 1
+            log.exception("game %s failed; the game ends and is kept", game.uid)
         finally:
             with contextlib.suppress(WorkerError):
                 await self.workers.end_game(game.uid)
@@ -289,6 +296,8 @@ class PlayServer:
         if not ws.closed:
             with contextlib.suppress(ConnectionResetError, RuntimeError):
                 await ws.send_json(self._end_message(game, ended, finalized))
+                if ended == "server_stopped":
+                    await ws.close()  # the server is going: the tab learns it now
 
     def _record_agent_time(self, game: LiveGame) -> None:
         if game.plan is not None:
