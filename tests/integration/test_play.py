@@ -10,6 +10,7 @@ import tempfile
 import time
 import urllib.request
 from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -63,18 +64,7 @@ def _wait(check: Callable[[], Any], timeout_s: float, what: str) -> Any:
     raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
 
 
-@pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    tmp = tmp_path_factory.mktemp("play")
-    overrides = [f"tick_ms={TICK_MS}", f"horizon_steps={HORIZON}", f"data_dir={tmp / 'data'}", "seed=0", "agent_processes=1"]
-    with server_process(overrides, tmp / "server.log", STARTUP_S) as (url, _):
-        yield Server(url, tmp / "data", tmp / "server.log")
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Any]:
-    if not (CHROMIUM.exists() and CHROMEDRIVER.exists()):
-        pytest.skip("Debian's chromium and chromium-driver are not installed (.ci/run installs them)")
+def _launch_chromium() -> Any:
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 
@@ -82,9 +72,35 @@ def browser() -> Iterator[Any]:
     options.binary_location = str(CHROMIUM)
     for flag in (*CHROMIUM_FLAGS, f"--user-data-dir={tempfile.mkdtemp(prefix='bnash-chromium-')}"):
         options.add_argument(flag)
-    driver = webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=options)
-    yield driver
-    driver.quit()
+    return webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=options)
+
+
+@pytest.fixture(scope="module")
+def chromium() -> Iterator[Future[Any] | None]:
+    """Chromium, launched in a thread while the server starts (both take seconds on a busy machine)."""
+    if not (CHROMIUM.exists() and CHROMEDRIVER.exists()):
+        yield None
+        return
+    with ThreadPoolExecutor(1) as pool:
+        launched = pool.submit(_launch_chromium)
+        yield launched
+        if launched.exception() is None:
+            launched.result().quit()
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory, chromium: Future[Any] | None) -> Iterator[Server]:
+    tmp = tmp_path_factory.mktemp("play")
+    overrides = [f"tick_ms={TICK_MS}", f"horizon_steps={HORIZON}", f"data_dir={tmp / 'data'}", "seed=0", "agent_processes=1"]
+    with server_process(overrides, tmp / "server.log", STARTUP_S) as (url, _):
+        yield Server(url, tmp / "data", tmp / "server.log")
+
+
+@pytest.fixture(scope="module")
+def browser(chromium: Future[Any] | None) -> Any:
+    if chromium is None:
+        pytest.skip("Debian's chromium and chromium-driver are not installed (.ci/run installs them)")
+    return chromium.result(timeout=STARTUP_S)
 
 
 def _replays_exactly(data_dir: Path, capsys: pytest.CaptureFixture[str]) -> str:
@@ -134,6 +150,7 @@ def test_the_page_plays_a_game_that_is_recorded_and_replays_exactly(
     assert game["human_seat"] == 0 and game["tick_ms"] == TICK_MS and game["agent"]["kind"] == "bayes_nash"
     pressed = trials.joint_action[:, 0].tolist()
     assert C.EAST in pressed and C.NORTH in pressed  # the keys are the human's recorded actions
+    assert np.unique(trials.state[:, 0]).size > 1  # and they moved the player (state column 0: its cell)
     assert (trials.state[1:] == trials.next_state[:-1]).all()
     assert f"replayed {HORIZON}/{HORIZON} transitions exactly" in _replays_exactly(server.data_dir, capsys)
     # The 2019 columns read back, through bnash's own 2019 parser, to the same trial.
