@@ -91,8 +91,8 @@ def team_return(policy_spec: str | AgentSpec, episodes: int, seed: int) -> tuple
         else:
             model = resolve_policy(policy_spec, LAYOUT)
         cook = QuirkyCook()
-        seats = (model, cook) if order == 0 else (cook, model)
-        batch = play_episodes(layout, *seats, episodes, np.random.default_rng([seed, order]), HORIZON)
+        seat0, seat1 = (model, cook) if order == 0 else (cook, model)
+        batch = play_episodes(layout, seat0, seat1, episodes, np.random.default_rng([seed, order]), HORIZON)
         returns.extend(batch.sparse_return.tolist())
     return mean_and_stderr(np.asarray(returns, dtype=np.float64))
 
@@ -156,9 +156,10 @@ def main() -> None:
     cook_self = team_return_cook(args.episodes, args.seed)
     print("4. Bayes-Nash with the cook: the 2019 BC, or the fine-tuned one, as PPO_BC's human model")
     tuned_type = TypeSpec("ppo_bc_tuned", robot="ppo_bc", human=paths["bc_finetuned"])
-    agents = {"bayes_nash_sp_noop": ["ppo_sp", "ppo_noop0.75"], "bayes_nash_bc_noop": ["ppo_bc", "ppo_noop0.75"],
-              "bayes_nash_bc_tuned_noop": [tuned_type, "ppo_noop0.75"]}
-    bayes_nash = {}
+    agents: dict[str, list[str | TypeSpec]] = {
+        "bayes_nash_sp_noop": ["ppo_sp", "ppo_noop0.75"], "bayes_nash_bc_noop": ["ppo_bc", "ppo_noop0.75"],
+        "bayes_nash_bc_tuned_noop": [tuned_type, "ppo_noop0.75"]}
+    bayes_nash: dict[str, dict[str, Any]] = {}
     for name, types in agents.items():
         mean, se = team_return(AgentSpec(name, bayes_nash=BayesNashSettings(), types=list(types)), args.bn_episodes, args.seed)
         bayes_nash[name] = {"team_return": round(mean, 2), "team_return_stderr": round(se, 2),
