@@ -2,7 +2,8 @@
 
 Reading order: ``game`` (one live game: the tick, the agent's plan, the frame, what the agent
 thinks), ``recording`` (the journal written as the game goes, the play split, the 2019 columns),
-``server`` (the aiohttp app: the page, websockets, one timer per game), ``command`` (``bnash
-play``), and for benchmarks and tests ``client`` (a policy playing through the server) and
-``scripted`` (a quirky scripted cook standing in for a person). The page is ``static/``.
+``workers`` (the processes the agents plan in and finished games are recorded by), ``server`` (the
+aiohttp app: the page, websockets, one timer per game), ``command`` (``bnash play``), and for
+benchmarks and tests ``client`` (a policy playing through the server) and ``scripted`` (a quirky
+scripted cook standing in for a person). The page is ``static/``.
 """
