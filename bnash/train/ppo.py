@@ -39,7 +39,7 @@ from ray.rllib.callbacks.callbacks import RLlibCallback
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
-from bnash import tracking
+from bnash import plots, tracking
 from bnash.config import PPOTrainConfig
 from bnash.env.layouts import load_layout
 from bnash.env.observations import OBSERVATION_KINDS, check_observation, observation_shape
@@ -288,33 +288,6 @@ def _format_eta(seconds: float) -> str:
     minutes, secs = divmod(int(seconds), 60)
     hours, minutes = divmod(minutes, 60)
     return f"{hours}h{minutes:02d}m" if hours else f"{minutes}m{secs:02d}s"
-
-
-def learning_curve_png(history: list[dict[str, float]], path: Path, title: str) -> Path:
-    """Sparse and shaped return against env steps, one PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    steps = [h["env_steps"] for h in history]
-    fig, ax = plt.subplots(figsize=(7, 4))
-    ax.plot(steps, [h["train/sparse_return"] for h in history], label="sparse return (team)")
-    ax.plot(steps, [h["train/shaped_return"] for h in history], label="shaped return (both agents)", alpha=0.7)
-    if any("train/shaping_factor" in h for h in history):
-        ax2 = ax.twinx()
-        ax2.plot(steps, [h.get("train/shaping_factor", float("nan")) for h in history], "k:", label="shaping factor")
-        ax2.set_ylabel("shaping factor")
-        ax2.set_ylim(0, 1.05)
-    ax.set_xlabel("env steps")
-    ax.set_ylabel("return per 400-step episode")
-    ax.set_title(title)
-    ax.legend(loc="upper left")
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
 
 
 def _without_pending(cfg: PPOTrainConfig, pending: Collection[str]) -> PPOTrainConfig:
@@ -596,7 +569,7 @@ def train_ppo(cfg: PPOTrainConfig, parent_run_id: str | None = None, log: Any = 
             log(f"[{cfg.name}] eval with its training partner: sparse return {mean:.1f} ± {stderr:.1f}"
                 f" ({cfg.eval_episodes} episodes)")
             tracking.log_artifact(run_id, run_dir / "policy.pt", "policy")
-            curve = learning_curve_png(history, run_dir / "learning_curve.png", f"{cfg.name} on {cfg.env.layout}")
+            curve = plots.ppo_learning_curve_png(history, run_dir / "learning_curve.png", f"{cfg.name} on {cfg.env.layout}")
             tracking.log_artifact(run_id, curve, "plots")
             (run_dir / "history.json").write_text(json.dumps(history))
             if cfg.export_path:
