@@ -78,3 +78,21 @@ def test_experiments_are_tagged_to_open_on_their_runs(tmp_path: Path) -> None:
     client.set_experiment_tag(exp.experiment_id, "mlflow.experimentKind", "genai_development")  # an old experiment
     tracking.experiment_id("bnash-test", root=root)
     assert client.get_experiment_by_name("bnash-test").tags["mlflow.experimentKind"] == "custom_model_development"
+
+
+def test_first_use_of_a_fresh_store_by_processes_at_the_same_instant(tmp_path: Path) -> None:
+    """Without the lock, two processes that create the tables at once collide ("duplicate column
+    name", "table ... already exists": one of two failed in every try); with it, both log."""
+    import sys
+    import time
+
+    start = time.time() + 5  # after both have imported mlflow
+    code = ("import sys, time\nfrom bnash import tracking\nwhile time.time() < float(sys.argv[2]): time.sleep(0.001)\n"
+            "tracking.open_run('t', 'x', root=sys.argv[1])\n")
+    procs = [subprocess.Popen([sys.executable, "-c", code, str(tmp_path / "mlruns"), str(start)],
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for _ in range(2)]
+    outputs = [p.communicate(timeout=120)[0] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], "\n".join(o[-1500:] for o in outputs)
+    client = MlflowClient(tracking.tracking_uri(tmp_path / "mlruns"))
+    experiment = client.get_experiment_by_name("t")
+    assert experiment is not None and len(client.search_runs([experiment.experiment_id])) == 2
