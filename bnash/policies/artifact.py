@@ -168,7 +168,12 @@ def load_policy(path: str | Path, greedy: bool = False) -> TorchPolicy:
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises several types on a damaged file
-        raise PolicyArtifactError(f"policy file {str(path)!r} is corrupt or not a bnash policy: {err}") from err
+        # torch's own message suggests weights_only=False, which would run any code the file holds:
+        # name the failure without it.
+        raise PolicyArtifactError(
+            f"policy file {str(path)!r} is corrupt or not a bnash policy ({type(err).__name__}); bnash reads only"
+            " files written by bnash.policies.artifact.save_policy, and never unpickles code"
+        ) from err
     if not isinstance(payload, dict) or payload.get("format") != ARTIFACT_FORMAT:
         raise PolicyArtifactError(f"{str(path)!r} is not a bnash policy file (format {ARTIFACT_FORMAT!r})")
     if payload.get("version") != ARTIFACT_VERSION:

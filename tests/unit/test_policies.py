@@ -64,8 +64,20 @@ def test_artifact_errors_name_the_file(tmp_path: Path, policy_file: Path) -> Non
         load_policy(tmp_path / "none.pt")
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"garbage")
-    with pytest.raises(PolicyArtifactError, match=r"bad\.pt' is corrupt"):
+    with pytest.raises(PolicyArtifactError, match=r"bad\.pt' is corrupt") as err:
         load_policy(bad)
+    assert "weights_only" not in str(err.value)  # never the hint that leads to unpickling code
+    import pickle
+
+    class Payload:
+        def __reduce__(self):  # a pickle that would run code if it were loaded unsafely
+            return (print, ("ran",))
+
+    crafted = tmp_path / "crafted.pt"
+    torch.save({"format": "bnash-policy", "x": Payload()}, crafted, pickle_module=pickle)
+    with pytest.raises(PolicyArtifactError) as err:
+        load_policy(crafted)
+    assert "weights_only" not in str(err.value) and "never unpickles code" in str(err.value)
     other = tmp_path / "other.pt"
     torch.save({"format": "something-else"}, other)
     with pytest.raises(PolicyArtifactError, match="not a bnash policy file"):
