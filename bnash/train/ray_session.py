@@ -152,8 +152,9 @@ def ray_session(cfg: RayConfig, torch_threads: int = 1) -> Iterator[None]:
         yield
         return
     env_vars = {"OMP_NUM_THREADS": str(torch_threads), "MKL_NUM_THREADS": str(torch_threads)}
-    # BNASH_* settings of this process (e.g. BNASH_DATA_DIR) hold in every worker.
-    env_vars |= {k: v for k, v in os.environ.items() if k.startswith("BNASH_")}
+    # BNASH_* settings of this process (e.g. BNASH_DATA_DIR) hold in every worker, and so does its
+    # PYTHONPATH, so that a user's partner module (partner._target_=...) imports in the workers too.
+    env_vars |= {k: v for k, v in os.environ.items() if k.startswith("BNASH_") or k == "PYTHONPATH"}
     runtime_env = {"env_vars": env_vars}
     if cfg.address is not None:
         connect_ray(cfg.address, include_dashboard=False, runtime_env=runtime_env, log_to_driver=True)

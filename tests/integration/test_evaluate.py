@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -120,3 +121,15 @@ def test_claim_tests_are_one_sided_welch_tests_on_the_per_seed_means() -> None:
     assert tests["> PPO_noop0.75"] == pytest.approx(expected)
     assert tests["> PPO_SP"] < 0.01 and tests["> 1.4 x PPO_SP"] < 0.05  # 1.4 x 105 = 147, well below 166
     assert tests["> 1.4 x PPO_noop0.75"] > 0.5  # 1.4 x 155 = 217: far above
+
+
+def test_a_user_partner_with_params_plays_in_ray_workers(tmp_path: Path, capsys, monkeypatch) -> None:
+    examples = str(Path(__file__).resolve().parents[2] / "examples")
+    monkeypatch.setenv("PYTHONPATH", examples + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    monkeypatch.syspath_prepend(examples)
+    main(["evaluate", "env.horizon_steps=30", "seeds=[0,1]", "episodes_per_seed=2", "parallel=true", "gif=false",
+          "agent.kind=policy", "agent.policy=h_proxy", "partner._target_=lazy_cook.LazyCook",
+          "partner.params={laziness:0.5}", f"tracking.root={tmp_path / 'mlruns'}",
+          f"output_dir={tmp_path / 'out'}", f"hydra.run.dir={tmp_path / 'h'}"])
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["partner"] == "LazyCook(laziness=0.5)" and summary["mean"] >= 0
