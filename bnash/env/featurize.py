@@ -298,7 +298,8 @@ class Featurizer2019:
         self.layout = layout
         self.counter_goals = counter_goals
         self.costs = feature_costs(layout, counter_goals)
-        check_reachable(layout, feature_costs(layout, "none") if counter_goals == "all" else self.costs)
+        # Counter goals change only the counters' costs, not those of the tiles this checks.
+        check_reachable(layout, self.costs)
         floor = _standable(layout)
         wall = np.ones((layout.num_cells, C.NUM_DIRECTIONS), dtype=np.float32)
         has = layout.neighbour >= 0

@@ -21,7 +21,7 @@ from bnash.config import BCTrainConfig
 from bnash.data.trials import ALL_SPLITS, load_trials
 from bnash.data.trials import human_seats as trial_human_seats
 from bnash.env.layouts import load_layout
-from bnash.env.observations import check_kind
+from bnash.env.observations import Observer, check_kind
 from bnash.policies.artifact import EncodingSpec, TorchPolicy, load_policy, save_policy
 from bnash.train.bc import report
 from bnash.train.bc.data import (
@@ -100,8 +100,6 @@ def check_config(cfg: BCTrainConfig) -> None:
             raise ValueError(f"splits must list distinct splits among {[s for s in ALL_SPLITS if s != 'test']}, got"
                              f" {list(cfg.splits)} (the test split's people are H_proxy's: evaluation only)")
     _check_init(cfg, layout.name)
-    from bnash.env.observations import Observer
-
     Observer(layout, cfg.observation)  # a layout the 2019 features cannot handle fails here
     for model in cfg.which:
         target = export_path(cfg, model)
