@@ -262,6 +262,7 @@ class PipelineConfig:
     models_root: str = "bnash/models"  # <models_root>/<layout>/<name>_s<seed>.pt
     run_root: str = "runs/pipeline"  # checkpoints and curves of every training run
     overwrite: bool = False  # retrain stages whose models exist
+    run_experiments: bool = True  # false: train only (to train seeds or layouts in pieces)
     data: DataFetchConfig = field(default_factory=DataFetchConfig)
     sp: PPOTrainConfig = field(default_factory=PPOTrainConfig)
     noop: PopulationConfig = field(default_factory=PopulationConfig)

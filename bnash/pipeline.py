@@ -169,7 +169,7 @@ def _needs_data(cfg: PipelineConfig) -> bool:
 
 
 def run_pipeline(cfg: PipelineConfig, log: Any = print) -> dict[str, Any]:
-    """Run every stage; returns the experiment's results."""
+    """Run every stage; returns the experiment's results (empty with ``run_experiments=false``)."""
     from bnash.evaluate.experiment import experiment_command
     from bnash.train.bc import train_human_models
 
@@ -192,6 +192,8 @@ def run_pipeline(cfg: PipelineConfig, log: Any = print) -> dict[str, Any]:
             resuming = isinstance(stages[stage], PPOTrainConfig) and stages[stage].resume
             log(f"[pipeline] seed {seed}: {'resuming' if resuming else 'training'} {stage}")
             runners[stage](stages[stage])
+    if not cfg.run_experiments:
+        return {}
     # The experiment resolves the shipped names in this pipeline's models folder, seed by seed.
     experiment = dataclasses.replace(cfg.experiment, seeds=list(cfg.seeds), models_root=cfg.models_root,
                                      env=_on_layout(cfg.experiment.env, load_layout(cfg.layout).name))
