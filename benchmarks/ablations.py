@@ -36,7 +36,7 @@ from bnash.evaluate.harness import AgentSpec, PairingResult, evaluate_pairing
 from bnash.evaluate.parallel import ray_unit_runner
 from bnash.evaluate.report import format_table
 from bnash.plots import belief_accuracy_png
-from bnash.train.ray_session import ray_session
+from bnash.runtime.ray_session import ray_session
 
 LAYOUT = "cramped_room"
 RESULTS = Path(__file__).resolve().parent / "results"

@@ -27,7 +27,7 @@ import torch
 from bnash.data.trials import load_trials
 from bnash.env import constants as C
 from bnash.env.layouts import load_layout
-from bnash.evaluate.rollout import mean_and_stderr, play_episodes
+from bnash.episodes import mean_and_stderr, play_episodes
 from bnash.policies.artifact import EncodingSpec, TorchPolicy
 from bnash.policies.base import Policy
 from bnash.policies.registry import UnknownPolicyError, resolve_policy

@@ -46,8 +46,8 @@ from bnash.bayes_nash.types import TypeSpec
 from bnash.config import BCTrainConfig, TrackingConfig
 from bnash.data.trials import human_seats, load_play_games, load_trials, save_trials
 from bnash.env.layouts import load_layout
+from bnash.episodes import mean_and_stderr, play_episodes
 from bnash.evaluate.harness import AgentSpec
-from bnash.evaluate.rollout import mean_and_stderr, play_episodes
 from bnash.play.client import RemoteGame, play_remote, server_process
 from bnash.play.scripted import QuirkyCook
 from bnash.policies.artifact import load_policy

@@ -37,6 +37,7 @@ import numpy as np
 
 from bnash.play.client import RemoteGame, play_remote, server_process
 from bnash.play.scripted import QuirkyCook
+from bnash.runtime import procfs
 
 RESULTS = Path(__file__).resolve().parent / "results"
 JITTER_TARGET_MS = 20.0
@@ -45,15 +46,9 @@ CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 def tree_cpu_s(root: int) -> float:
     """CPU seconds (user + system) of ``root`` and every live process below it."""
-    total, parents = 0.0, {}
-    for entry in os.scandir("/proc"):
-        if entry.name.isdigit():
-            try:
-                fields = Path(f"/proc/{entry.name}/stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            parents[int(entry.name)] = (int(fields[1]), (int(fields[11]) + int(fields[12])) / CLK_TCK)
-    todo, seen = [root], set()
+    parents = {pid: (int(f[procfs.PPID]), (int(f[procfs.UTIME]) + int(f[procfs.STIME])) / CLK_TCK)
+               for pid, f in procfs.live_processes().items()}
+    total, todo, seen = 0.0, [root], set()
     while todo:
         pid = todo.pop()
         if pid in seen or pid not in parents:

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from bnash.env.layouts import load_layout
-from bnash.evaluate.rollout import mean_and_stderr, play_episodes
+from bnash.episodes import mean_and_stderr, play_episodes
 from bnash.policies.artifact import load_policy
 from bnash.policies.registry import resolve_policy
 

@@ -34,7 +34,7 @@ from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
 from bnash.config import PPOSettings, PPOTrainConfig
 from bnash.env.layouts import load_layout
-from bnash.evaluate.rollout import mean_and_stderr, play_episodes
+from bnash.episodes import mean_and_stderr, play_episodes
 from bnash.policies.base import NoopPartner
 from bnash.policies.registry import resolve_policy, shipped_path
 from bnash.train.module import BnashPPOModule

@@ -103,8 +103,8 @@ def _fail_fast(command: str, check: Callable[[], T]) -> T:
 
 
 def _train_single(command: str, cfg: DictConfig) -> None:
+    from bnash.runtime.ray_session import ray_session
     from bnash.train.ppo import check_config, train_ppo
-    from bnash.train.ray_session import ray_session
 
     conf = _to_object(cfg)
     assert isinstance(conf, PPOTrainConfig)
@@ -126,8 +126,8 @@ def train_ppo_bc(cfg: DictConfig) -> None:
 
 @hydra.main(config_path=CONF_DIR, config_name="train_noop", version_base="1.3")
 def train_noop(cfg: DictConfig) -> None:
+    from bnash.runtime.ray_session import ray_session
     from bnash.train.population import check_population, train_population
-    from bnash.train.ray_session import ray_session
 
     conf = _to_object(cfg)
     assert isinstance(conf, PopulationConfig)
@@ -138,9 +138,9 @@ def train_noop(cfg: DictConfig) -> None:
 
 @hydra.main(config_path=CONF_DIR, config_name="train_partners", version_base="1.3")
 def train_partners(cfg: DictConfig) -> None:
+    from bnash.runtime.ray_session import ray_session
     from bnash.train.population import check_population, train_population
     from bnash.train.ppo import check_config, train_ppo
-    from bnash.train.ray_session import ray_session
 
     conf = _to_object(cfg)
     assert isinstance(conf, TrainPartnersConfig)
@@ -180,7 +180,7 @@ def evaluate(cfg: DictConfig) -> None:
 
     from bnash import sweeps, tracking
     from bnash.evaluate.experiment import check_players, evaluate_command, player_spec
-    from bnash.train.ray_session import check_ray_config, ray_session
+    from bnash.runtime.ray_session import check_ray_config, ray_session
 
     conf = _to_object(cfg)
     assert isinstance(conf, EvaluateConfig)
@@ -213,7 +213,7 @@ def _player(node: object) -> PlayerConfig:
 def experiment(cfg: DictConfig) -> None:
     from bnash import tracking
     from bnash.evaluate.experiment import experiment_command, experiment_specs
-    from bnash.train.ray_session import check_ray_config, ray_session
+    from bnash.runtime.ray_session import check_ray_config, ray_session
 
     conf = _to_object(cfg)
     assert isinstance(conf, ExperimentConfig)
@@ -265,7 +265,7 @@ def play(cfg: DictConfig) -> None:
 def pipeline(cfg: DictConfig) -> None:
     from bnash.evaluate.experiment import EvaluationConfigError
     from bnash.pipeline import check_pipeline, run_pipeline
-    from bnash.train.ray_session import ray_session
+    from bnash.runtime.ray_session import ray_session
 
     conf = _to_object(cfg)
     assert isinstance(conf, PipelineConfig)

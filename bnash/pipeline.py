@@ -27,9 +27,9 @@ from bnash.config import BCTrainConfig, PipelineConfig, PPOTrainConfig
 from bnash.data.fetch import check_layouts, fetch_human_data
 from bnash.data.trials import HumanDataError, available_layouts, cache_dir
 from bnash.env.layouts import load_layout
+from bnash.runtime.ray_session import check_ray_config
 from bnash.train.population import check_population, member_config, member_name, train_population
 from bnash.train.ppo import PROGRESS_FILE, TrainingError, check_config, train_ppo
-from bnash.train.ray_session import check_ray_config
 
 STAGES = ("sp", "noop", "bc", "ppo_bc")
 

@@ -1,1 +1,1 @@
-"""Evaluation: pairing policies in the simulator, statistics, figures."""
+"""Evaluation: pairing players over seeds and positions, the paper's experiments, their reports."""

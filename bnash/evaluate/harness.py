@@ -21,7 +21,7 @@ import numpy as np
 from bnash.bayes_nash.agent import BayesNashAgent, BayesNashSettings
 from bnash.bayes_nash.types import TypeSpec, default_type_spec, load_types
 from bnash.env.layouts import load_layout
-from bnash.evaluate.rollout import mean_and_stderr, play_episodes
+from bnash.episodes import mean_and_stderr, play_episodes
 from bnash.policies.base import Policy
 from bnash.policies.registry import NOOP_SPEC, SHIPPED_NAMES, SHIPPED_NOOP, resolve_policy, shipped_path
 

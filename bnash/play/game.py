@@ -15,7 +15,7 @@ A tick, as the server drives it:
    :meth:`LiveGame.apply` takes the plan.
 
 The order (act on the state, observe the joint action, step) is that of
-``bnash.evaluate.rollout.play_episodes``, so an agent plays here as it does in evaluation.
+``bnash.episodes.play_episodes``, so an agent plays here as it does in evaluation.
 """
 
 from __future__ import annotations

@@ -1,1 +1,2 @@
-"""Training with Ray RLlib and torch: the only package besides tracking that imports Ray."""
+"""Training with Ray RLlib and torch: PPO (:mod:`~bnash.train.ppo`), the PPO_noop^p population, and
+behaviour cloning of the human trials (:mod:`~bnash.train.bc`, plain torch)."""

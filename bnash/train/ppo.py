@@ -43,7 +43,7 @@ from bnash import plots, tracking
 from bnash.config import PPOTrainConfig
 from bnash.env.layouts import load_layout
 from bnash.env.observations import OBSERVATION_KINDS, check_observation, observation_shape
-from bnash.evaluate.rollout import mean_and_stderr, play_episodes
+from bnash.episodes import mean_and_stderr, play_episodes
 from bnash.policies.artifact import EncodingSpec, PolicyArtifactError, TorchPolicy, load_policy, save_policy
 from bnash.policies.base import NoopPartner, Policy, StayPolicy
 from bnash.policies.nets import NetSpec, PolicyNet
@@ -53,7 +53,7 @@ from bnash.train.multiagent_env import (
     set_partner_share_on_runner,
     set_shaping_factor_on_runner,
 )
-from bnash.train.ray_session import check_ray_config
+from bnash.runtime.ray_session import check_ray_config
 
 LEARNER, PARTNER, SHARED = "learner", "partner", "shared"
 PROGRESS_FILE = "progress.json"

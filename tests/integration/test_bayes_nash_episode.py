@@ -8,7 +8,7 @@ import pytest
 from bnash.bayes_nash.agent import BayesNashAgent, BayesNashSettings
 from bnash.bayes_nash.types import WITHOUT_HUMAN_DATA, load_types
 from bnash.env.layouts import load_layout
-from bnash.evaluate.rollout import play_episodes
+from bnash.episodes import play_episodes
 from bnash.policies.registry import resolve_policy
 
 pytestmark = pytest.mark.slow

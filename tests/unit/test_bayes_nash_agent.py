@@ -21,7 +21,7 @@ from bnash.env.dynamics import step
 from bnash.env.layouts import load_layout
 from bnash.env.scripted import noisy_greedy_actions
 from bnash.env.state import start_state
-from bnash.evaluate.rollout import play_episodes
+from bnash.episodes import play_episodes
 from bnash.policies.base import NoopPartner, Policy, StayPolicy, UniformRandomPolicy
 from bnash.policies.registry import UnknownPolicyError
 

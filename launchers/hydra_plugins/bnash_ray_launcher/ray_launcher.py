@@ -1,7 +1,7 @@
 """A Hydra launcher that runs each multirun job as a Ray task, on a local Ray or on a cluster.
 
 ``hydra/launcher=bnash_ray`` starts a local Ray with ``num_cpus`` (bnash's own: on 127.0.0.1
-only, its processes ending with the driver; see ``bnash.train.ray_session``), or joins the cluster
+only, its processes ending with the driver; see ``bnash.runtime.ray_session``), or joins the cluster
 at ``address``, ships every job's composed config to a Ray task that runs it through Hydra's own
 ``run_job``, exactly as ``BasicLauncher`` does in-process, and hands the ``JobReturn``s back in
 sweep order. A job that raises comes back FAILED without stopping the others; Hydra's sweeper
@@ -214,7 +214,7 @@ class BnashRayLauncher(Launcher):
         if self.address is not None:
             return None
         from bnash.config import RayConfig
-        from bnash.train.ray_session import check_ray_config
+        from bnash.runtime.ray_session import check_ray_config
 
         try:
             check_ray_config(RayConfig(address=None, num_cpus=self.num_cpus, temp_dir=self.temp_dir), "hydra.launcher")
@@ -230,7 +230,7 @@ class BnashRayLauncher(Launcher):
 
         if ray.is_initialized():
             return None
-        from bnash.train.ray_session import connect_ray, start_local_ray
+        from bnash.runtime.ray_session import connect_ray, start_local_ray
 
         if self.address is not None:
             connect_ray(self.address, log_to_driver=True)

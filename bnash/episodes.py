@@ -1,7 +1,10 @@
-"""Playing two policies together in the batched simulator.
+"""Playing two policies together in the batched simulator, and the mean ± standard error that
+every result is given as.
 
 All N episodes run at once as one ``BatchState`` of N games, so batched policies take one forward
-pass per step for every episode. Pure: no Ray, MLflow or Hydra.
+pass per step for every episode. Training (a learner's evaluation with its partner), evaluation,
+``bnash play``'s order of a step and the benchmarks all play episodes this way. Pure: no Ray, MLflow
+or Hydra.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 Ray ties its daemons to the driver only in part: after a SIGKILL of the driver, the dashboard and
 runtime-env agents (and with them whatever they spawned) were measured alive a minute later, and
-``prctl(PR_SET_PDEATHSIG)`` does not survive Ray's spawn chain. So :func:`bnash.train.ray_session.
+``prctl(PR_SET_PDEATHSIG)`` does not survive Ray's spawn chain. So :func:`bnash.runtime.ray_session.
 start_local_ray` starts this small process (standard library only) in a session of its own, with
 the read end of a pipe whose write end only the driver holds, and marks the session's processes
 with an environment variable, ``BNASH_RAY_OWNER=<token>``, that all of them inherit.
@@ -15,7 +15,7 @@ environment that ``/proc`` shows, so the mark alone misses them). The token is n
 session, so no other process is touched: neither another Ray session on the same machine nor
 another child of the driver.
 
-Usage (by ``start_local_ray`` only): ``python -m bnash.train.ray_watchdog TOKEN DRIVER_PID``.
+Usage (by ``start_local_ray`` only): ``python -m bnash.runtime.ray_watchdog TOKEN DRIVER_PID``.
 """
 
 from __future__ import annotations
@@ -28,33 +28,17 @@ import sys
 import time
 from pathlib import Path
 
+from bnash.runtime import procfs
+
 OWNER_ENV = "BNASH_RAY_OWNER"  # the variable that marks a process as part of one local Ray session
 POLL_S = 0.5  # how often the driver's pid is checked while the pipe stays open
 GRACE_S = 3.0  # SIGTERM, then SIGKILL after this many seconds
 ROUNDS = 4  # scans after the first: processes spawned while the session goes down are caught too
 
 
-def _start_time(pid: int) -> str | None:
-    """The start time of ``pid`` (clock ticks since boot), None if it is gone or a zombie."""
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return None
-    return None if fields[0] in ("Z", "X") else fields[19]
-
-
 def _processes() -> dict[int, tuple[int, str]]:
     """``{pid: (parent pid, start time)}`` of every live process."""
-    table = {}
-    for entry in os.scandir("/proc"):
-        if entry.name.isdigit():
-            try:
-                fields = Path(f"/proc/{entry.name}/stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if fields[0] not in ("Z", "X"):
-                table[int(entry.name)] = (int(fields[1]), fields[19])
-    return table
+    return {pid: (int(f[procfs.PPID]), f[procfs.START_TIME]) for pid, f in procfs.live_processes().items()}
 
 
 def _below(roots: set[int], table: dict[int, tuple[int, str]]) -> set[int]:
@@ -106,10 +90,10 @@ def end_session(token: str, exclude: set[int], seen: dict[int, str] | None = Non
         for pid in targets:
             _signal(pid, signal.SIGTERM)
         deadline = time.monotonic() + grace_s
-        while time.monotonic() < deadline and any(_start_time(p) == s for p, s in targets.items()):
+        while time.monotonic() < deadline and any(procfs.start_time(p) == s for p, s in targets.items()):
             time.sleep(0.1)
         for pid, started in targets.items():
-            if _start_time(pid) == started:  # the same process, not a new one with a reused pid
+            if procfs.start_time(pid) == started:  # the same process, not a new one with a reused pid
                 _signal(pid, signal.SIGKILL)
         signalled |= set(targets)
         time.sleep(0.2)
@@ -123,7 +107,7 @@ def _signal(pid: int, sig: int) -> None:
 
 def watch(token: str, driver_pid: int) -> None:
     """Wait for the end of the driver (or of its session), then end the session's processes."""
-    driver_started = _start_time(driver_pid)
+    driver_started = procfs.start_time(driver_pid)
     pipe = sys.stdin.fileno()
     me = os.getpid()
     seen: dict[int, str] = {}  # the session's processes seen so far, by pid and start time
@@ -131,7 +115,7 @@ def watch(token: str, driver_pid: int) -> None:
         ready, _, _ = select.select([pipe], [], [], POLL_S)
         if ready and not os.read(pipe, 4096):
             break  # the driver closed the pipe: it exited, or shut its Ray down
-        if driver_started is None or _start_time(driver_pid) != driver_started:
+        if driver_started is None or procfs.start_time(driver_pid) != driver_started:
             break  # the driver is gone, even if some process it forked still holds the pipe
         table = _processes()
         ray_processes = _marked(_below({driver_pid}, table) - {me}, token)

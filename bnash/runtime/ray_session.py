@@ -9,7 +9,7 @@ A local instance (:func:`start_local_ray`) is private to this machine and to thi
   (``services.resolve_ip_for_localhost``) unless it runs in its single-machine mode, the one it uses
   on macOS and Windows. That mode is switched on for the ``ray.init`` call only, and the result is
   checked: the node's IP must come out as 127.0.0.1. The dashboard stays off.
-- **Tied to the driver.** A watchdog process (:mod:`bnash.train.ray_watchdog`) ends every process
+- **Tied to the driver.** A watchdog process (:mod:`bnash.runtime.ray_watchdog`) ends every process
   of the session once the driver is gone, however it died (a SIGKILL included).
 
 A cluster (``cfg.address``) binds where its ``ray start`` said: see ``launchers/README.md``. A
@@ -31,7 +31,7 @@ from typing import IO, Any
 import ray
 
 from bnash.config import RayConfig
-from bnash.train.ray_watchdog import OWNER_ENV
+from bnash.runtime.ray_watchdog import OWNER_ENV
 
 LOOPBACK = "127.0.0.1"
 _WATCHDOG_EXIT_S = 15.0  # the watchdog's own grace periods, with room to spare
@@ -80,7 +80,7 @@ def start_local_ray(num_cpus: int | None, temp_dir: str | None = None, **init_kw
     token = uuid.uuid4().hex
     env = {k: v for k, v in os.environ.items() if k != OWNER_ENV}
     watchdog = subprocess.Popen(  # in a session of its own: a kill of the driver's group spares it
-        [sys.executable, "-m", "bnash.train.ray_watchdog", token, str(os.getpid())],
+        [sys.executable, "-m", "bnash.runtime.ray_watchdog", token, str(os.getpid())],
         stdin=subprocess.PIPE, env=env, start_new_session=True,
     )
     session = LocalRay(token, watchdog)

@@ -1,0 +1,43 @@
+"""Reading Linux's ``/proc``: one process's ``stat`` fields, and the table of every live process.
+
+Standard library only: the Ray watchdog (:mod:`bnash.runtime.ray_watchdog`) runs it in a bare
+``python -m`` process, and the benchmarks measure process trees with it.
+
+``stat`` is ``pid (comm) state ppid ...``; the command name may hold spaces and parentheses, so the
+fields are those after the *last* ``)``. The indices below count from ``state`` (field 3 of
+``proc_pid_stat(5)``) as 0.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+STATE, PPID, UTIME, STIME, START_TIME = 0, 1, 11, 12, 19  # stat fields 3, 4, 14, 15 and 22 of proc_pid_stat(5)
+GONE_STATES = ("Z", "X")  # a zombie or a dead process: it runs no more
+
+
+def stat_fields(pid: int | str) -> list[str] | None:
+    """The ``stat`` fields of ``pid`` after its command name, or None if it is gone (or unreadable)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+
+
+def start_time(pid: int) -> str | None:
+    """The start time of ``pid`` (clock ticks since boot), None if it is gone or a zombie: with the
+    pid it tells a process from a later one that reuses the pid."""
+    fields = stat_fields(pid)
+    return None if fields is None or fields[STATE] in GONE_STATES else fields[START_TIME]
+
+
+def live_processes() -> dict[int, list[str]]:
+    """``{pid: stat fields}`` of every live process (zombies left out)."""
+    table = {}
+    for entry in os.scandir("/proc"):
+        if entry.name.isdigit():
+            fields = stat_fields(entry.name)
+            if fields is not None and fields[STATE] not in GONE_STATES:
+                table[int(entry.name)] = fields
+    return table
