@@ -7,12 +7,10 @@ from pathlib import Path
 
 import pytest
 import ray
+from budgets import TINY_PPO
 
 from bnash.cli import main
 from bnash.policies.registry import shipped_path
-
-TINY = ["train.total_env_steps=400", "train.train_batch_size=400", "train.minibatch_size=200", "train.num_epochs=1",
-        "train.num_env_runners=0", "train.num_envs_per_env_runner=1", "eval_episodes=2"]
 
 
 def _fails(args: list[str], message: str) -> str:
@@ -40,7 +38,7 @@ def test_a_shipped_model_is_not_overwritten_without_overwrite(tmp_path: Path) ->
             f"hydra.run.dir={tmp_path / 'h'}"],
            "export_path bnash/models/cramped_room/ppo_sp_s0.pt exists: overwrite=true replaces it")
     assert shipped.stat().st_mtime_ns == before
-    _fails(["train", "sp", *TINY, f"export_path={shipped}", f"run_dir={tmp_path / 'run'}", f"hydra.run.dir={tmp_path}"],
+    _fails(["train", "sp", *TINY_PPO, f"export_path={shipped}", f"run_dir={tmp_path / 'run'}", f"hydra.run.dir={tmp_path}"],
            f"export_path {shipped} exists")
 
 

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import mlflow
 import pytest
+from budgets import TINY_PPO
 from processes import descendants, is_loopback, listening_sockets, seconds_until_gone
 
 from bnash import tracking
@@ -26,15 +27,7 @@ from bnash.cli import main
 
 pytestmark = pytest.mark.slow
 REPO = Path(__file__).resolve().parents[2]
-TINY = [
-    "train.train_batch_size=400",
-    "train.minibatch_size=200",
-    "train.num_epochs=1",
-    "train.num_env_runners=0",
-    "train.num_envs_per_env_runner=1",
-    "eval_episodes=2",
-    "ray.num_cpus=2",
-]
+TINY = [*TINY_PPO, "ray.num_cpus=2"]
 
 
 class _Marker:
@@ -74,7 +67,7 @@ def test_a_sigkilled_training_run_is_healed_its_ray_ends_and_resume_logs_each_st
     try:
         # Kill after iteration 3: the checkpoint is iteration 2's, so iteration 3 is lost and redone.
         deadline = time.monotonic() + 300
-        while "[ppo_sp] it    3 |" not in log_path.read_text():
+        while "it 3 | sparse" not in log_path.read_text():  # the progress bar after iteration 3
             assert driver.poll() is None, log_path.read_text()[-3000:]
             assert time.monotonic() < deadline, "no third iteration in 300 s"
             time.sleep(0.1)

@@ -6,14 +6,13 @@ import json
 from pathlib import Path
 
 import pytest
+from budgets import TINY_PPO
 
 from bnash.cli import main
 from bnash.policies.artifact import load_policy
 
 pytestmark = [pytest.mark.slow, pytest.mark.data]
 
-TINY_PPO = ["train.total_env_steps=400", "train.train_batch_size=400", "train.minibatch_size=200",
-            "train.num_epochs=1", "train.num_env_runners=0", "train.num_envs_per_env_runner=1", "eval_episodes=2"]
 
 
 def test_pipeline_trains_every_stage_then_runs_the_experiments(human_data_dir: Path, tmp_path: Path, capsys) -> None:

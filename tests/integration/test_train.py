@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import ray
 import torch
+from budgets import TINY_PPO
 
 from bnash import tracking
 from bnash.cli import main
@@ -22,16 +23,7 @@ from bnash.train.module import FrozenPartnerModule
 
 pytestmark = pytest.mark.slow
 
-TINY = [
-    "train.total_env_steps=400",
-    "train.train_batch_size=400",
-    "train.minibatch_size=200",
-    "train.num_epochs=1",
-    "train.num_env_runners=0",
-    "train.num_envs_per_env_runner=1",
-    "eval_episodes=2",
-    "checkpoint_every_iterations=1",
-]
+TINY = [*TINY_PPO, "checkpoint_every_iterations=1"]
 
 
 @pytest.fixture(scope="module")

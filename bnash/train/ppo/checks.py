@@ -1,0 +1,128 @@
+"""Fail fast: every setting of a training run, checked before Ray starts, each bad one named with what
+is allowed."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from collections.abc import Collection
+from pathlib import Path
+
+from bnash import tracking
+from bnash.config import PPOTrainConfig
+from bnash.env.layouts import load_layout
+from bnash.env.observations import OBSERVATION_KINDS, check_observation
+from bnash.policies.artifact import PolicyArtifactError, load_policy
+from bnash.runtime.ray_session import check_ray_config
+from bnash.train.ppo.checkpoint import check_fresh_start, check_resumable
+from bnash.train.ppo.errors import TrainingError
+from bnash.train.ppo.outputs import partner_policy
+
+
+def check_config(cfg: PPOTrainConfig, pending: Collection[str] = ()) -> None:
+    """Fail fast, before Ray starts, on a bad value; the message names it and what is allowed.
+
+    ``pending``: policy files that an earlier stage of the same command writes; a partner or a
+    starting point among them is checked when that stage has run.
+    """
+    if pending:
+        cfg = _without_pending(cfg, pending)
+    load_layout(cfg.env.layout)  # raises LayoutError listing the known layouts
+    try:
+        cfg.env.check()
+        check_ray_config(cfg.ray)
+        tracking.check_root(cfg.tracking.root)
+    except ValueError as err:
+        raise TrainingError(str(err)) from err
+    _check_numbers(cfg)
+    if cfg.checkpoint_every_iterations < 1:
+        raise TrainingError(f"checkpoint_every_iterations must be at least 1, got {cfg.checkpoint_every_iterations}")
+    if cfg.eval_episodes < 1:
+        raise TrainingError(f"eval_episodes must be at least 1, got {cfg.eval_episodes}")
+    for name in ("total_env_steps", "train_batch_size", "minibatch_size", "num_epochs", "num_envs_per_env_runner"):
+        value = getattr(cfg.train, name)
+        if value <= 0:
+            raise TrainingError(f"train.{name} must be positive, got {value}")
+    if cfg.train.num_env_runners < 0:
+        raise TrainingError(f"train.num_env_runners must be >= 0, got {cfg.train.num_env_runners}")
+    if cfg.train.minibatch_size > cfg.train.train_batch_size:
+        raise TrainingError(
+            f"train.minibatch_size ({cfg.train.minibatch_size}) must not exceed"
+            f" train.train_batch_size ({cfg.train.train_batch_size})"
+        )
+    if cfg.env.observation not in OBSERVATION_KINDS:
+        raise TrainingError(f"env.observation must be one of {list(OBSERVATION_KINDS)}, got {cfg.env.observation!r}")
+    if cfg.partner.kind not in ("self_play", "fixed"):
+        raise TrainingError(f"partner.kind must be 'self_play' or 'fixed', got {cfg.partner.kind!r}")
+    _check_share_schedule(cfg)
+    try:
+        partner = partner_policy(cfg)
+        if partner is not None and not partner.history_free:
+            raise TrainingError(f"partner.policy {cfg.partner.policy!r} depends on its own past actions"
+                                " (history=prev_action); a frozen RLlib partner must be history-free")
+        if cfg.init_from:
+            check_observation(cfg.env.observation, load_policy(cfg.init_from).encoding.observation,
+                              f"init_from {cfg.init_from!r}")
+    except (PolicyArtifactError, ValueError) as err:
+        raise TrainingError(str(err)) from err
+    if cfg.resume:
+        check_resumable(cfg)
+    else:
+        check_fresh_start(cfg)
+    if cfg.export_path and Path(cfg.export_path).exists() and not cfg.overwrite:
+        raise TrainingError(f"export_path {cfg.export_path} exists: overwrite=true replaces it, or give another export_path")
+
+
+def _check_share_schedule(cfg: PPOTrainConfig) -> None:
+    points = cfg.partner.share_schedule
+    if points and cfg.partner.kind == "self_play":
+        raise TrainingError("partner.share_schedule needs partner.kind=fixed: self-play has no partner to share with")
+    for point in points:
+        numbers = isinstance(point, list | tuple) and all(isinstance(v, int | float) for v in point)
+        if not numbers or len(point) != 2 or point[0] < 0 or not 0.0 <= point[1] <= 1.0:
+            raise TrainingError(
+                f"partner.share_schedule must list [env_steps >= 0, share in [0, 1]] points, got {list(point)}"
+            )
+
+
+def _without_pending(cfg: PPOTrainConfig, pending: Collection[str]) -> PPOTrainConfig:
+    """``cfg`` less its references to policy files that an earlier stage has yet to write."""
+    later = {os.path.abspath(p) for p in pending}
+    partner, init_from = cfg.partner, cfg.init_from
+    if partner.policy is not None and os.path.abspath(partner.policy) in later:
+        if not 0.0 <= partner.noop_prob <= 1.0:
+            raise TrainingError(f"partner.noop_prob must be in [0, 1], got {partner.noop_prob}")
+        partner = dataclasses.replace(partner, policy=None, noop_prob=1.0)
+    if init_from is not None and os.path.abspath(init_from) in later:
+        init_from = None
+    return dataclasses.replace(cfg, partner=partner, init_from=init_from)
+
+
+def _check_numbers(cfg: PPOTrainConfig) -> None:
+    """The PPO settings RLlib would otherwise take (a negative lr trains) or reject from deep inside."""
+    p = cfg.train
+    ranges = [
+        ("lr", p.lr, p.lr > 0, "a positive number"),
+        ("gamma", p.gamma, 0 < p.gamma <= 1, "in (0, 1]"),
+        ("gae_lambda", p.gae_lambda, 0 <= p.gae_lambda <= 1, "in [0, 1]"),
+        ("clip_param", p.clip_param, p.clip_param > 0, "a positive number"),
+        ("grad_clip", p.grad_clip, p.grad_clip > 0, "a positive number"),
+        ("vf_loss_coeff", p.vf_loss_coeff, p.vf_loss_coeff >= 0, "a number >= 0"),
+        ("vf_clip_param", p.vf_clip_param, p.vf_clip_param > 0, "a positive number"),
+        ("kl_coeff", p.kl_coeff, p.kl_coeff >= 0, "a number >= 0"),
+        ("entropy_coeff_start", p.entropy_coeff_start, p.entropy_coeff_start >= 0, "a number >= 0"),
+        ("entropy_coeff_end", p.entropy_coeff_end, p.entropy_coeff_end >= 0, "a number >= 0"),
+        ("entropy_anneal_env_steps", p.entropy_anneal_env_steps, p.entropy_anneal_env_steps >= 0, "a number >= 0"),
+        ("shaping_anneal_env_steps", p.shaping_anneal_env_steps, p.shaping_anneal_env_steps >= 0, "a number >= 0"),
+        ("num_cpus_per_env_runner", p.num_cpus_per_env_runner, p.num_cpus_per_env_runner > 0, "a positive number"),
+    ]
+    for name, value, ok, allowed in ranges:
+        if not ok or not math.isfinite(value):
+            raise TrainingError(f"train.{name} must be {allowed}, got {value}")
+    if not cfg.model.hidden or min(cfg.model.hidden) < 1:
+        raise TrainingError(f"model.hidden must list positive layer widths, got {list(cfg.model.hidden)}")
+    if cfg.env.observation == "grid" and (not cfg.model.conv_filters or min(cfg.model.conv_filters) < 1):
+        raise TrainingError(f"model.conv_filters must list positive filter counts, got {list(cfg.model.conv_filters)}")
+    if cfg.torch_threads < 1:
+        raise TrainingError(f"torch_threads must be at least 1, got {cfg.torch_threads}")

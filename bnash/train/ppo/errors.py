@@ -1,0 +1,5 @@
+"""The one error of the PPO trainer."""
+
+
+class TrainingError(RuntimeError):
+    """A training run cannot start or resume."""

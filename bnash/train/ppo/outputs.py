@@ -1,0 +1,87 @@
+"""The steps after the loop: the exported policy, its evaluation with the training partner, and the
+files a run leaves (the learning curve, the history, the policy's copy at ``export_path``)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bnash import plots, tracking
+from bnash.config import PPOTrainConfig
+from bnash.env.layouts import load_layout
+from bnash.episodes import mean_and_stderr, play_episodes
+from bnash.policies.artifact import EncodingSpec, TorchPolicy, load_policy, save_policy
+from bnash.policies.base import NoopPartner, Policy, StayPolicy
+from bnash.policies.nets import PolicyNet
+from bnash.train.ppo.errors import TrainingError
+from bnash.train.ppo.rllib_config import learner_module
+
+POLICY_FILE = "policy.pt"  # the trained learner in run_dir, as a Ray-free policy file
+
+
+def partner_policy(cfg: PPOTrainConfig) -> Policy | None:
+    """The training partner as a bnash policy (for evaluation), or None for self-play."""
+    if cfg.partner.kind == "self_play":
+        return None
+    if not 0.0 <= cfg.partner.noop_prob <= 1.0:
+        raise TrainingError(f"partner.noop_prob must be in [0, 1], got {cfg.partner.noop_prob}")
+    if cfg.partner.policy is None:
+        if cfg.partner.noop_prob < 1.0:
+            raise TrainingError("partner.policy is required unless partner.noop_prob is 1")
+        return StayPolicy()
+    base = load_policy(cfg.partner.policy)
+    base.check_layout(load_layout(cfg.env.layout).name)
+    return NoopPartner(base, cfg.partner.noop_prob) if cfg.partner.noop_prob > 0 else base
+
+
+def export_policy(algo: Any, cfg: PPOTrainConfig, path: Path, env_steps: int, name: str) -> TorchPolicy:
+    """Write the learner's network as a Ray-free policy file and return it loaded back."""
+    module = learner_module(algo, cfg)
+    net = PolicyNet(module.net.spec)
+    net.load_state_dict({k: v.detach().cpu() for k, v in module.net.state_dict().items()})
+    encoding = EncodingSpec(cfg.env.observation, load_layout(cfg.env.layout).name, cfg.env.horizon_steps)
+    metadata = {
+        "layout": encoding.layout,
+        "seed": cfg.seed,
+        "env_steps": int(env_steps),
+        "git_commit": tracking.git_commit(),
+        "partner": str(cfg.partner.kind),
+        "noop_prob": cfg.partner.noop_prob,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    save_policy(path, net, encoding, name=name, kind=cfg.kind, metadata=metadata)
+    return load_policy(path)
+
+
+def evaluate_with_partner(cfg: PPOTrainConfig, policy: Policy) -> tuple[float, float]:
+    """Mean ± standard error of the sparse return of ``policy`` with its training partner (itself in
+    self-play) over ``eval_episodes`` episodes, seeded by ``cfg.seed``."""
+    partner = partner_policy(cfg) or policy
+    episodes = play_episodes(load_layout(cfg.env.layout), policy, partner, cfg.eval_episodes,
+                             np.random.default_rng(cfg.seed))
+    return mean_and_stderr(episodes.sparse_return)
+
+
+def write_run_files(cfg: PPOTrainConfig, run_id: str, history: list[dict[str, float]]) -> None:
+    """The policy file and the learning curve as MLflow artifacts; the history as ``history.json``."""
+    run_dir = Path(cfg.run_dir)
+    tracking.log_artifact(run_id, run_dir / POLICY_FILE, "policy")
+    curve = plots.ppo_learning_curve_png(history, run_dir / "learning_curve.png", f"{cfg.name} on {cfg.env.layout}")
+    tracking.log_artifact(run_id, curve, "plots")
+    (run_dir / "history.json").write_text(json.dumps(history))
+
+
+def copy_export(cfg: PPOTrainConfig, log: Any) -> str:
+    """Copy the policy file to ``export_path`` if one is set; returns where the policy is."""
+    policy = Path(cfg.run_dir) / POLICY_FILE
+    if not cfg.export_path:
+        return str(policy)
+    Path(cfg.export_path).parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(policy, cfg.export_path)
+    log(f"[{cfg.name}] exported {cfg.export_path}")
+    return str(cfg.export_path)
