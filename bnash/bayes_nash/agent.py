@@ -116,6 +116,8 @@ class BayesNashAgent(Policy):
         layout_name: the layout it plays; every type's policies are checked against it.
     """
 
+    history_free = False  # its action_probs follows the belief, so the episode so far
+
     def __init__(self, types: Sequence[PartnerType], settings: BayesNashSettings, layout_name: str,
                  name: str = "bayes_nash", horizon_steps: int = 400) -> None:
         settings.check()
@@ -178,12 +180,14 @@ class BayesNashAgent(Policy):
         return np.stack([g.tracker.belief for g in self._games])
 
     def action_probs(self, state: BatchState, seat: int) -> np.ndarray:
-        """The most likely type's robot distribution per game: a summary, not what :meth:`act`
-        plays (it plans)."""
+        """``(B, 6)`` the robot distribution of the type :meth:`act` plans with, per game: the most
+        likely one under :meth:`planning_belief` (``true_type`` with ``ablation=oracle``). A summary,
+        not what :meth:`act` plays (it plans)."""
         records = self._records(state.num_games)
         out = np.empty((state.num_games, 6))
         for b, rec in enumerate(records):
-            out[b] = self.types[rec.tracker.most_likely()].robot.action_probs(state.select(b), seat)[0]
+            planned = int(np.argmax(self.planning_belief(rec)))
+            out[b] = self.types[planned].robot.action_probs(state.select(b), seat)[0]
         return out
 
     def planning_belief(self, rec: _GameRecord) -> np.ndarray:

@@ -181,6 +181,23 @@ def test_ablations_k1_and_oracle() -> None:
     assert d["belief_trace"][-1, 1] > 0.9 and d["true_type_top_share"] < 0.2  # the filter itself was not fooled
 
 
+def test_the_oracle_reports_the_distribution_of_the_type_it_plans_with() -> None:
+    # The partner always stays, so the filter believes "lazy"; the oracle plans with "cook" all the
+    # same, and action_probs must say so too (it once reported the filter's type).
+    cook, idle = GreedyCook(0.05), StayPolicy()
+    types = [PartnerType("cook", cook, GreedyCook(0.05)), PartnerType("lazy", idle, StayPolicy())]
+    for ablation, name, planned in (("oracle", "cook", cook), ("none", "lazy", idle)):
+        agent = BayesNashAgent(types, BayesNashSettings(k=2, horizon=3, leaf_value="none", ablation=ablation,
+                                                        true_type="cook"), "cramped_room")
+        out = play_episodes(LAYOUT, agent, StayPolicy(), 1, np.random.default_rng(0), horizon_steps=30, keep_states=True)
+        assert out.states is not None
+        assert agent.beliefs()[0, 1] > 0.9  # the filter's most likely type is "lazy" either way
+        last = out.states[-1]
+        np.testing.assert_array_equal(agent.action_probs(last, 0), planned.action_probs(last, 0))
+        assert agent.diagnostics()["chosen_type_share"][name] > 0.5  # act planned with the same type
+    assert not agent.history_free  # its action_probs follows the belief
+
+
 def test_stay_partner_drives_the_belief_to_the_noop_type() -> None:
     types = [
         PartnerType("active", GreedyCook(0.05), GreedyCook(0.05)),
