@@ -31,10 +31,11 @@ from typing import Any
 import numpy as np
 
 from bnash.bayes_nash.agent import BayesNashSettings
-from bnash.config import RayConfig
-from bnash.evaluate.harness import AgentSpec, PairingResult, evaluate_pairing
+from bnash.config import PlayerConfig, PlayerKind, RayConfig
+from bnash.evaluate.harness import PairingResult, evaluate_pairing
 from bnash.evaluate.parallel import ray_unit_runner
 from bnash.evaluate.report import format_table
+from bnash.players import Player
 from bnash.plots import belief_accuracy_png
 from bnash.runtime.ray_session import ray_session
 
@@ -48,16 +49,17 @@ DEFAULT = BayesNashSettings()
 MODEL_SEED = 0
 
 
-def bayes_nash(name: str, types: list[str] = PAPER_TYPES, **settings: Any) -> AgentSpec:
-    return AgentSpec(name=name, bayes_nash=dataclasses.replace(DEFAULT, **settings), types=list(types),
-                     fallback_model_seed=MODEL_SEED)
+def bayes_nash(name: str, types: list[str] = PAPER_TYPES, **settings: Any) -> Player:
+    config = PlayerConfig(name=name, kind=PlayerKind.bayes_nash, types=list(types),
+                          bayes_nash=dataclasses.replace(DEFAULT, **settings))
+    return Player(config, fallback_model_seed=MODEL_SEED)
 
 
-def policy(name: str, spec: str) -> AgentSpec:
-    return AgentSpec(name, policy=spec, fallback_model_seed=MODEL_SEED)
+def policy(name: str, spec: str) -> Player:
+    return Player(PlayerConfig(name=name, policy=spec), fallback_model_seed=MODEL_SEED)
 
 
-def agents_against(partner: str) -> list[AgentSpec]:
+def agents_against(partner: str) -> list[Player]:
     """The rows of the table for one partner."""
     rows = [policy("PPO_SP", "ppo_sp"), policy("PPO_noop0.75", "ppo_noop0.75"), policy("PPO_BC", "ppo_bc"),
             bayes_nash("Bayes-Nash (default: leaf values)"),
@@ -70,7 +72,7 @@ def agents_against(partner: str) -> list[AgentSpec]:
     true_type = {"ppo_sp": "ppo_sp", "noop(ppo_sp,0.75)": "ppo_noop0.75"}.get(partner)
     if true_type:
         rows.append(bayes_nash(f"  oracle type ({true_type})", ablation="oracle", true_type=true_type))
-        rows[3] = dataclasses.replace(rows[3], bayes_nash=dataclasses.replace(rows[3].bayes_nash, true_type=true_type))
+        rows[3] = bayes_nash("Bayes-Nash (default: leaf values)", true_type=true_type)
     return rows
 
 
@@ -120,9 +122,9 @@ def run(args: argparse.Namespace, seeds: list[int], per_unit: int) -> None:
             if not args.quick:  # as it goes: a long run that is stopped keeps its finished rows
                 RESULTS.mkdir(exist_ok=True)
                 (RESULTS / "ablations_partial.json").write_text(json.dumps(results, indent=1, default=float))
-            if agent.name.startswith("Bayes-Nash") and agent.bayes_nash and agent.bayes_nash.true_type:
-                curves[f"{partner_spec} (true type {agent.bayes_nash.true_type})"] = belief_top_curve(
-                    result, agent.bayes_nash.true_type)
+            true_type = agent.config.bayes_nash.true_type if agent.is_bayes_nash else None
+            if agent.name.startswith("Bayes-Nash") and true_type:
+                curves[f"{partner_spec} (true type {true_type})"] = belief_top_curve(result, true_type)
     md = format_table(table, ["partner", "agent", "sparse return", "constant games", "distinct robot sequences",
                               "true type on top"])
     print("\n" + md)

@@ -41,15 +41,14 @@ import aiohttp
 import numpy as np
 import torch
 
-from bnash.bayes_nash.agent import BayesNashSettings
 from bnash.bayes_nash.types import TypeSpec
-from bnash.config import BCTrainConfig, TrackingConfig
+from bnash.config import BCTrainConfig, PlayerConfig, PlayerKind, TrackingConfig
 from bnash.data.trials import human_seats, load_play_games, load_trials, save_trials
 from bnash.env.layouts import load_layout
 from bnash.episodes import mean_and_stderr, play_episodes
-from bnash.evaluate.harness import AgentSpec
 from bnash.play.client import RemoteGame, play_remote, server_process
 from bnash.play.scripted import QuirkyCook
+from bnash.players import build_player
 from bnash.policies.artifact import load_policy
 from bnash.policies.registry import resolve_policy, shipped_path
 from bnash.train.bc import human_dataset, score, train_human_models
@@ -80,14 +79,14 @@ def play_session(data_dir: Path, games: int, concurrent: int, tick_ms: int, firs
         return asyncio.run(rounds(url.replace("http://", "ws://") + "ws"))
 
 
-def team_return(policy_spec: str | AgentSpec, episodes: int, seed: int) -> tuple[float, float]:
+def team_return(policy_spec: str | PlayerConfig, episodes: int, seed: int) -> tuple[float, float]:
     """Mean ± standard error of the sparse team return of a model (a policy spec, or an agent) with
     the cook, both seat orders."""
     layout = load_layout(LAYOUT)
     returns = []
     for order in (0, 1):
-        if isinstance(policy_spec, AgentSpec):
-            model = policy_spec.build(LAYOUT, 0, HORIZON)
+        if isinstance(policy_spec, PlayerConfig):
+            model = build_player(policy_spec, LAYOUT, 0, horizon_steps=HORIZON)
         else:
             model = resolve_policy(policy_spec, LAYOUT)
         cook = QuirkyCook()
@@ -161,7 +160,8 @@ def main() -> None:
         "bayes_nash_bc_tuned_noop": [tuned_type, "ppo_noop0.75"]}
     bayes_nash: dict[str, dict[str, Any]] = {}
     for name, types in agents.items():
-        mean, se = team_return(AgentSpec(name, bayes_nash=BayesNashSettings(), types=list(types)), args.bn_episodes, args.seed)
+        mean, se = team_return(PlayerConfig(name=name, kind=PlayerKind.bayes_nash, types=list(types)), args.bn_episodes,
+                               args.seed)
         bayes_nash[name] = {"team_return": round(mean, 2), "team_return_stderr": round(se, 2),
                             "types": [t if isinstance(t, str) else f"{t.name}(robot={t.robot}, human=fine-tuned BC)"
                                       for t in types]}

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -24,7 +25,6 @@ from bnash.config import (
     ExperimentConfig,
     PipelineConfig,
     PlayConfig,
-    PlayerConfig,
     PopulationConfig,
     PPOTrainConfig,
     TrainPartnersConfig,
@@ -36,6 +36,7 @@ CONF_DIR = str(Path(__file__).resolve().parent.parent / "conf")
 register_configs()
 
 T = TypeVar("T")
+_HYDRA_FULL_ERROR = "HYDRA_FULL_ERROR"  # Hydra's switch: raise a failed composition instead of reporting it
 
 
 def _to_object(cfg: DictConfig) -> object:
@@ -179,7 +180,7 @@ def evaluate(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
 
     from bnash import sweeps, tracking
-    from bnash.evaluate.experiment import check_players, evaluate_command, player_spec
+    from bnash.evaluate.experiment import check_players, evaluate_command, evaluate_players
     from bnash.runtime.ray_session import check_ray_config, ray_session
 
     conf = _to_object(cfg)
@@ -189,8 +190,7 @@ def evaluate(cfg: DictConfig) -> None:
         conf.env.check()
         check_ray_config(conf.ray)
         tracking.check_root(conf.tracking.root)
-        players = [player_spec(p, conf.models_root, conf.fallback_model_seed) for p in (conf.agent, conf.partner)]
-        check_players(conf.env.layout, players, conf.seeds, conf.episodes_per_seed)
+        check_players(conf.env.layout, list(evaluate_players(conf)), conf.seeds, conf.episodes_per_seed)
 
     _fail_fast("evaluate", check)
     hydra_cfg = HydraConfig.get()
@@ -201,14 +201,6 @@ def evaluate(cfg: DictConfig) -> None:
     print(json.dumps(summary))
 
 
-def _player(node: object) -> PlayerConfig:
-    if isinstance(node, PlayerConfig):
-        return node
-    typed = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(PlayerConfig), node))
-    assert isinstance(typed, PlayerConfig)
-    return typed
-
-
 @hydra.main(config_path=CONF_DIR, config_name="experiment", version_base="1.3")
 def experiment(cfg: DictConfig) -> None:
     from bnash import tracking
@@ -217,9 +209,6 @@ def experiment(cfg: DictConfig) -> None:
 
     conf = _to_object(cfg)
     assert isinstance(conf, ExperimentConfig)
-    # OmegaConf leaves the players inside dict-of-list nodes untyped: type them against the schema.
-    conf.conditions = {c: [_player(a) for a in agents] for c, agents in conf.conditions.items()}
-    conf.partners = {n: _player(p) for n, p in conf.partners.items()}
 
     def check() -> Any:
         conf.env.check()
@@ -269,8 +258,6 @@ def pipeline(cfg: DictConfig) -> None:
 
     conf = _to_object(cfg)
     assert isinstance(conf, PipelineConfig)
-    conf.experiment.conditions = {c: [_player(a) for a in agents] for c, agents in conf.experiment.conditions.items()}
-    conf.experiment.partners = {n: _player(p) for n, p in conf.experiment.partners.items()}
     _fail_fast("pipeline", lambda: check_pipeline(conf))
     try:
         with ray_session(conf.ray):
@@ -302,6 +289,25 @@ def _usage() -> str:
     return "\n".join(lines)
 
 
+def _run_app(command: str, app: Callable[[], None]) -> None:
+    """Run a Hydra app. A config that does not compose (an unknown key, a value of the wrong type or
+    outside an enum's names) ends the command with one line naming it, as every other bad value does."""
+    from hydra.errors import ConfigCompositionException
+
+    if os.environ.get(_HYDRA_FULL_ERROR):  # the user asked for Hydra's own report, with its stack trace
+        app()
+        return
+    os.environ[_HYDRA_FULL_ERROR] = "1"  # Hydra raises then, rather than printing its report and exiting
+    try:
+        app()
+    except ConfigCompositionException as err:
+        what = " ".join(line.strip() for line in str(err).splitlines() if line.strip())
+        why = str(err.__cause__ or "").strip().splitlines()[:1]  # OmegaConf's reason; its key and type follow
+        sys.exit(f"bnash {command}: {': '.join([what, *why])}")
+    finally:
+        os.environ.pop(_HYDRA_FULL_ERROR, None)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Dispatch ``bnash <words> [overrides]`` to the Hydra app of those words."""
     args = list(sys.argv[1:] if argv is None else argv)
@@ -309,7 +315,7 @@ def main(argv: list[str] | None = None) -> None:
         if tuple(args[: len(words)]) == words:
             # Hydra reads its overrides from sys.argv; hand it only what follows the command.
             sys.argv = [f"bnash {' '.join(words)}", *args[len(words) :]]
-            app()
+            _run_app(" ".join(words), app)
             return
     if args and args[0] not in ("-h", "--help"):
         sys.exit(f"bnash: unknown command {' '.join(args[:2])!r}\n\n{_usage()}")

@@ -2,17 +2,23 @@
 
 Each YAML file under ``conf/`` starts from one of these schemas (``defaults: [<schema>, _self_]``),
 so Hydra checks types and keys. Entry points turn the composed config into these dataclasses with
-``OmegaConf.to_object`` and hand them to library code, which never sees a ``DictConfig``.
+``OmegaConf.to_object`` and hand them to library code, which never sees a ``DictConfig``. Nested
+configs are dataclasses too (an experiment's conditions hold :class:`ConditionConfig`, whose agents
+are :class:`PlayerConfig`), so the conversion types them all; string kinds are enums, so Hydra
+refuses a bad one while composing, naming the value and the ones allowed.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
 
-from bnash.bayes_nash.agent import BayesNashSettings
+from bnash.bayes_nash.agent import Ablation, BayesNashSettings
+from bnash.bayes_nash.planner import Equilibrium, LeafValue, TypeSelection
 from bnash.env.layouts import STUDY_LAYOUTS
 
 
@@ -85,11 +91,18 @@ class PPOSettings:
     num_cpus_per_env_runner: float = 1.0  # Ray CPUs reserved per actor
 
 
+class PartnerKind(StrEnum):
+    """Who a PPO learner trains with."""
+
+    self_play = "self_play"  # itself: both seats share one module
+    fixed = "fixed"  # a frozen policy file (partner.policy), mixed with STAY at rate noop_prob
+
+
 @dataclass
 class PartnerConfig:
     """Who the learner plays with: itself, or a frozen policy mixed with STAY at rate noop_prob."""
 
-    kind: str = "self_play"  # "self_play" or "fixed"
+    kind: PartnerKind = PartnerKind.self_play  # self_play or fixed
     policy: str | None = None  # policy file of the fixed partner (None with noop_prob 1: always STAY)
     noop_prob: float = 0.0  # probability the partner takes STAY instead of its own action
     # Carroll et al.'s PPO_BC schedule: [[env_steps, share], ...], piecewise linear, the share of
@@ -190,6 +203,13 @@ class BCTrainConfig:
     init_from: str | None = None  # fine-tune BC from this policy file's weights (its encoding must match)
 
 
+class PlayerKind(StrEnum):
+    """What a player config builds (a user's class is ``_target_`` instead)."""
+
+    policy = "policy"  # a policy spec of bnash.policies.registry
+    bayes_nash = "bayes_nash"  # the Bayes-Nash agent over a type set
+
+
 @dataclass
 class PlayerConfig:
     """One side of a pairing: a policy spec, the Bayes-Nash agent, or a user's class.
@@ -197,10 +217,11 @@ class PlayerConfig:
     ``policy`` takes the forms of ``bnash.policies.registry`` (shipped names such as ppo_sp,
     ppo_noop0.75, bc, h_proxy, ppo_bc; random; stay; noop(<spec>,<p>); a .pt file; an import path).
     ``_target_`` names a user's Policy class, built with ``params`` (and ``layout=`` if it takes it).
+    :func:`bnash.players.build_player` builds every form.
     """
 
-    name: str = ""  # label in results; default: the policy spec, or "bayes_nash"
-    kind: str = "policy"  # "policy" or "bayes_nash"
+    name: str = ""  # label in results; default: the policy spec, "bayes_nash", or the user's class with its params
+    kind: PlayerKind = PlayerKind.policy  # policy or bayes_nash
     policy: str = "ppo_sp"  # the policy spec (kind=policy)
     types: list[Any] = field(default_factory=lambda: ["ppo_sp", "ppo_noop0.75"])  # Bayes-Nash type set
     bayes_nash: BayesNashSettings = field(default_factory=BayesNashSettings)  # k, H, ρ, ε, ...
@@ -213,7 +234,7 @@ class EvaluateConfig:
     """``bnash evaluate``: one agent with one partner, N episodes per seed in both positions."""
 
     env: EnvConfig = field(default_factory=EnvConfig)
-    agent: PlayerConfig = field(default_factory=lambda: PlayerConfig(kind="bayes_nash"))
+    agent: PlayerConfig = field(default_factory=lambda: PlayerConfig(kind=PlayerKind.bayes_nash))
     partner: PlayerConfig = field(default_factory=lambda: PlayerConfig(policy="h_proxy"))
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])  # episode seeds (and model seeds where shipped)
     models_root: str | None = None  # where shipped names resolve (<root>/<layout>/<name>_s<seed>.pt); None: bnash/models
@@ -229,14 +250,49 @@ class EvaluateConfig:
 
 
 @dataclass
+class ConditionConfig:
+    """One condition of an experiment: its agents, each paired with every experiment's partner."""
+
+    agents: list[PlayerConfig] = field(default_factory=list)
+
+
+@dataclass
+class BayesNashOverrides:
+    """Settings for every Bayes-Nash agent of an experiment (``bayes_nash.k=8``): the fields of
+    ``BayesNashSettings``, each null to keep every agent's own."""
+
+    k: int | None = None
+    horizon: int | None = None
+    stay_prob: float | None = None
+    floor: float | None = None
+    prior: list[float] | None = None
+    replan_every: int | None = None
+    equilibrium: Equilibrium | None = None
+    leaf_value: LeafValue | None = None
+    leaf_discount: float | None = None
+    leaf_scale: float | None = None
+    type_selection: TypeSelection | None = None
+    ablation: Ablation | None = None
+    true_type: str | None = None
+
+    def given(self) -> dict[str, Any]:
+        """The settings set, by name."""
+        return {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
+
+    def apply(self, settings: BayesNashSettings) -> BayesNashSettings:
+        """``settings`` with the ones set here in their place."""
+        return dataclasses.replace(settings, **self.given())
+
+
+@dataclass
 class ExperimentConfig:
     """``bnash experiment``: the paper's experiments, each a partner, over conditions of agents."""
 
     name: str = "paper"  # MLflow parent-run prefix
     env: EnvConfig = field(default_factory=EnvConfig)
     partners: dict[str, PlayerConfig] = field(default_factory=dict)  # experiment name -> partner
-    conditions: dict[str, list[PlayerConfig]] = field(default_factory=dict)  # condition -> agents
-    bayes_nash: dict[str, Any] = field(default_factory=dict)  # settings applied to every Bayes-Nash agent, e.g. {k: 8}
+    conditions: dict[str, ConditionConfig] = field(default_factory=dict)  # condition -> its agents
+    bayes_nash: BayesNashOverrides = field(default_factory=BayesNashOverrides)  # for every Bayes-Nash agent, e.g. {k: 8}
     models_root: str | None = None  # where shipped names resolve (<root>/<layout>/<name>_s<seed>.pt); None: bnash/models
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])  # episode seed s plays training seed s's models
     episodes_per_seed: int = 10  # split evenly over the two positions
@@ -295,7 +351,7 @@ class PlayConfig:
     horizon_steps: int = 400  # steps per game, as in the 2019 study
     tick_ms: int = 150  # one step every tick_ms; a player who pressed nothing stays (the 2019 web game's rate)
     human_seat: int = 0  # the person's seat: 0 (blue) or 1 (green); the agent takes the other
-    agent: PlayerConfig = field(default_factory=lambda: PlayerConfig(kind="bayes_nash"))  # any agent bnash knows
+    agent: PlayerConfig = field(default_factory=lambda: PlayerConfig(kind=PlayerKind.bayes_nash))  # any agent bnash knows
     models_root: str | None = None  # where shipped names resolve; None: bnash/models
     model_seed: int = 0  # training seed of the agent's models
     host: str = "127.0.0.1"  # this machine only; another address serves the network

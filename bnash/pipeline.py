@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from bnash import tracking
-from bnash.config import BCTrainConfig, PipelineConfig, PPOTrainConfig
+from bnash.config import BCTrainConfig, PartnerKind, PipelineConfig, PPOTrainConfig
 from bnash.data.fetch import check_layouts, fetch_human_data
 from bnash.data.trials import HumanDataError, available_layouts, cache_dir
 from bnash.env.layouts import load_layout
@@ -57,7 +57,8 @@ def stage_configs(cfg: PipelineConfig, seed: int) -> dict[str, Any]:
                              run_dir=str(runs / "bc"), overwrite=cfg.overwrite)
     ppo_bc = dataclasses.replace(
         cfg.ppo_bc, seed=seed, name="ppo_bc", kind="ppo_bc", env=_on_layout(cfg.ppo_bc.env, layout),
-        partner=dataclasses.replace(cfg.ppo_bc.partner, kind="fixed", policy=str(models / f"bc_s{seed}.pt"), noop_prob=0.0),
+        partner=dataclasses.replace(cfg.ppo_bc.partner, kind=PartnerKind.fixed, policy=str(models / f"bc_s{seed}.pt"),
+                                    noop_prob=0.0),
         init_from=str(sp_path), run_dir=str(runs / "ppo_bc"), export_path=str(models / f"ppo_bc_s{seed}.pt"),
         resume=False, overwrite=cfg.overwrite,
     )
@@ -102,8 +103,8 @@ def _check_stage(stage: str, cfg: Any, pending: set[str], data_fetched_later: bo
 
 def _check_experiment(cfg: PipelineConfig) -> None:
     """What the experiment's settings say, without the models the training stages have yet to write."""
-    from bnash.bayes_nash.agent import BayesNashSettings
-    from bnash.evaluate.experiment import check_players, player_spec
+    from bnash.evaluate.experiment import check_players, condition_agents
+    from bnash.players import check_player
 
     exp = cfg.experiment
     exp.env.check("experiment.env")
@@ -111,13 +112,8 @@ def _check_experiment(cfg: PipelineConfig) -> None:
     check_players(load_layout(cfg.layout).name, [], list(cfg.seeds), exp.episodes_per_seed)
     if not exp.partners or not exp.conditions:
         raise ValueError("experiment needs at least one partner and one condition")
-    unknown = set(exp.bayes_nash) - {f.name for f in dataclasses.fields(BayesNashSettings)}
-    if unknown:
-        raise ValueError(f"experiment.bayes_nash has unknown settings {sorted(unknown)}")
-    for player in [*exp.partners.values(), *(a for agents in exp.conditions.values() for a in agents)]:
-        spec = player_spec(player, cfg.models_root)
-        if spec.bayes_nash is not None:
-            dataclasses.replace(spec.bayes_nash, **exp.bayes_nash).check()
+    for player in [*exp.partners.values(), *(a for agents in condition_agents(exp).values() for a in agents)]:
+        check_player(player)
 
 
 def check_pipeline(cfg: PipelineConfig) -> None:

@@ -30,15 +30,38 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
 
 from bnash.bayes_nash.hmm import BeliefTracker, TypeHMM
-from bnash.bayes_nash.planner import EQUILIBRIUM_MODES, LEAF_VALUES, TYPE_SELECTIONS, Decision, PlanSettings, decide
+from bnash.bayes_nash.planner import (
+    EQUILIBRIUM_MODES,
+    LEAF_VALUES,
+    TYPE_SELECTIONS,
+    Decision,
+    Equilibrium,
+    LeafValue,
+    PlanSettings,
+    TypeSelection,
+    decide,
+)
 from bnash.bayes_nash.types import PartnerType
 from bnash.env.state import BatchState
 from bnash.policies.base import Policy
+
+
+class Ablation(StrEnum):
+    """Which part of the agent an ablation removes (see the module docstring)."""
+
+    none = "none"  # the whole agent
+    k1 = "k1"  # the game: one sequence per player, the likely type's robot policy
+    best_response = "best_response"  # the equilibria: the robot row with the best mean payoff
+    oracle = "oracle"  # the inference: the belief pinned to true_type
+
+
+ABLATIONS = tuple(a.value for a in Ablation)
 
 
 @dataclass
@@ -51,12 +74,12 @@ class BayesNashSettings:
     floor: float = 0.1  # ε, emission floor: e = (1 - ε) π(a) + ε / 6
     prior: list[float] | None = None  # prior over the types; None: uniform
     replan_every: int = 1  # replan after this many steps (1: every step)
-    equilibrium: str = "pure"  # "pure" (the paper's) or "mixed" (pygambit's vertex enumeration)
-    leaf_value: str = "critic"  # "critic": add the type's critic at the horizon; "none": the paper's H-step sums
+    equilibrium: Equilibrium = Equilibrium.pure  # pure (the paper's) or mixed (pygambit's vertex enumeration)
+    leaf_value: LeafValue = LeafValue.critic  # critic: add the type's critic at the horizon; none: the paper's H-step sums
     leaf_discount: float = 0.99  # γ on the leaf value, γ^H V(s_H): the critics' training γ
     leaf_scale: float = 1.0  # weight of the leaf value (1: the critic's own units, the team's sparse return)
-    type_selection: str = "argmax"  # "argmax": plan with the most likely type (the paper); "expected": the belief
-    ablation: str = "none"  # none, k1 (no game), best_response (no equilibria), oracle (belief = true_type)
+    type_selection: TypeSelection = TypeSelection.argmax  # argmax: the most likely type (the paper); expected: the belief
+    ablation: Ablation = Ablation.none  # none, k1 (no game), best_response (no equilibria), oracle (belief = true_type)
     true_type: str | None = None  # the partner's real type, if it is one: for oracle and the belief's accuracy
 
     def check(self) -> None:
@@ -85,8 +108,6 @@ class BayesNashSettings:
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {value}")
 
-
-ABLATIONS = ("none", "k1", "best_response", "oracle")
 
 
 @dataclass

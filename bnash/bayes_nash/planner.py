@@ -32,6 +32,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import Final
 
 import numpy as np
@@ -41,9 +42,31 @@ from bnash.env.dynamics import rollout, step
 from bnash.env.state import BatchState
 from bnash.policies.base import Policy, sample_actions
 
-EQUILIBRIUM_MODES: Final = ("pure", "mixed")
-LEAF_VALUES: Final = ("none", "critic")
-TYPE_SELECTIONS: Final = ("argmax", "expected")
+
+class Equilibrium(StrEnum):
+    """Which equilibria of the k x k game the robot picks from."""
+
+    pure = "pure"  # the paper's: Pareto-optimal pure Nash equilibria
+    mixed = "mixed"  # every equilibrium, by vertex enumeration (pygambit); the robot samples its strategy
+
+
+class LeafValue(StrEnum):
+    """What a sequence's payoff adds at the horizon."""
+
+    none = "none"  # the paper's: the H-step reward sums alone
+    critic = "critic"  # plus γ^H V(s_H), the type's critic
+
+
+class TypeSelection(StrEnum):
+    """Which types the sequences are drawn for."""
+
+    argmax = "argmax"  # the paper's: the most likely type θ*
+    expected = "expected"  # the whole belief: the k sequences split over the types by weight
+
+
+EQUILIBRIUM_MODES: Final = tuple(m.value for m in Equilibrium)
+LEAF_VALUES: Final = tuple(v.value for v in LeafValue)
+TYPE_SELECTIONS: Final = tuple(t.value for t in TypeSelection)
 SOLVERS: Final = ("nash", "best_response")
 
 

@@ -8,8 +8,6 @@ MLflow parent run with a child run per (condition, agent).
 from __future__ import annotations
 
 import dataclasses
-import importlib
-import inspect
 import json
 import time
 from collections.abc import Callable
@@ -20,15 +18,13 @@ import numpy as np
 import ray
 
 from bnash import sweeps, tracking
-from bnash.bayes_nash.agent import BayesNashSettings
-from bnash.bayes_nash.types import TypeSpec
 from bnash.config import EvaluateConfig, ExperimentConfig, PlayerConfig
 from bnash.env.layouts import load_layout
-from bnash.evaluate.harness import AgentSpec, MissingModelError, PairingResult, evaluate_pairing, model_seed_for
+from bnash.evaluate.harness import MissingModelError, PairingResult, evaluate_pairing, model_seed_for
 from bnash.evaluate.parallel import ray_unit_runner
 from bnash.evaluate.report import format_table, log_pairing, pairing_metrics, write_pairing_artifacts
+from bnash.players import Player, check_player, is_bayes_nash, player_params
 from bnash.plots import results_bar_chart
-from bnash.policies.base import Policy
 
 #: The paper's claims and Carroll et al.'s numbers (REFERENCE §3), printed beside the results.
 PAPER_CLAIMS = {
@@ -53,50 +49,7 @@ class EvaluationConfigError(ValueError):
     """A bad evaluation config value, found before any episode runs."""
 
 
-def player_spec(cfg: PlayerConfig, models_root: str | None = None, fallback_model_seed: int | None = None) -> AgentSpec:
-    """A :class:`AgentSpec` from a player config; a ``_target_`` class becomes a factory."""
-    if cfg._target_:
-        module_name, _, class_name = cfg._target_.rpartition(".")
-        try:
-            cls = getattr(importlib.import_module(module_name), class_name)
-        except (ImportError, AttributeError, ValueError) as err:
-            raise EvaluationConfigError(f"cannot import _target_ {cfg._target_!r}: {err}") from err
-        if not (inspect.isclass(cls) and issubclass(cls, Policy)):
-            raise EvaluationConfigError(f"_target_ {cfg._target_!r} is not a bnash Policy subclass")
-        params = dict(cfg.params or {})
-        takes_layout = "layout" in inspect.signature(cls).parameters
-
-        make: Any = cls  # a user class: its constructor is known only at run time
-
-        def factory(layout: str) -> Policy:
-            return make(layout=layout, **params) if takes_layout else make(**params)
-
-        # Two settings of one class must not log under one name: the label carries the params.
-        label = class_name + (f"({', '.join(f'{k}={v}' for k, v in sorted(params.items()))})" if params else "")
-        return AgentSpec(name=cfg.name or label, factory=factory)
-    if cfg.kind == "bayes_nash":
-        return AgentSpec(name=cfg.name or "bayes_nash", bayes_nash=cfg.bayes_nash, types=list(cfg.types),
-                         models_dir=models_root, fallback_model_seed=fallback_model_seed)
-    if cfg.kind != "policy":
-        raise EvaluationConfigError(f"player kind must be 'policy' or 'bayes_nash', got {cfg.kind!r}")
-    return AgentSpec(name=cfg.name or cfg.policy, policy=cfg.policy, models_dir=models_root,
-                     fallback_model_seed=fallback_model_seed)
-
-
-def agent_params(spec: AgentSpec) -> dict[str, Any]:
-    """A player's settings as nested params (flattened by tracking: ``agent.bayes_nash.k``, ...);
-    the Bayes-Nash settings only for a Bayes-Nash agent."""
-    if spec.bayes_nash is not None:
-        types = [t if isinstance(t, str) else dataclasses.asdict(t) if isinstance(t, TypeSpec) else dict(t)
-                 for t in spec.types]
-        return {"name": spec.name, "kind": "bayes_nash", "types": str(types),
-                "bayes_nash": dataclasses.asdict(spec.bayes_nash)}
-    if spec.factory is not None:
-        return {"name": spec.name, "kind": "user_class"}
-    return {"name": spec.name, "kind": "policy", "policy": spec.policy}
-
-
-def check_players(layout: str, players: list[AgentSpec], seeds: list[int], episodes_per_seed: int) -> None:
+def check_players(layout: str, players: list[Player], seeds: list[int], episodes_per_seed: int) -> None:
     """Build every player once and check the counts: all errors come before any episode."""
     load_layout(layout)
     if not seeds:
@@ -105,18 +58,20 @@ def check_players(layout: str, players: list[AgentSpec], seeds: list[int], episo
         raise EvaluationConfigError(
             f"episodes_per_seed must be an even number >= 2 (half in each position), got {episodes_per_seed}"
         )
-    for spec in players:
-        if spec.bayes_nash is not None:
-            spec.bayes_nash.check()  # bad numbers are named before any model file is looked for
+    for player in players:
         try:
-            model_seeds = sorted({model_seed_for(spec, layout, s) for s in seeds})
+            check_player(player.config)  # a bad kind, class or number before any model file is looked for
+        except ValueError as err:
+            raise EvaluationConfigError(str(err)) from err
+        try:
+            model_seeds = sorted({model_seed_for(player, layout, s) for s in seeds})
         except MissingModelError as err:
             raise EvaluationConfigError(str(err)) from err
         for model_seed in model_seeds:
             try:
-                spec.build(layout, model_seed)
+                player.build(layout, model_seed)
             except (ValueError, FileNotFoundError) as err:
-                raise EvaluationConfigError(f"{spec.name}: {err}") from err
+                raise EvaluationConfigError(f"{player.name}: {err}") from err
 
 
 def _runner(parallel: bool) -> Callable[..., Any] | None:
@@ -125,10 +80,16 @@ def _runner(parallel: bool) -> Callable[..., Any] | None:
     return None
 
 
-def run_pairing(agent: AgentSpec, partner: AgentSpec, layout: str, seeds: list[int], episodes_per_seed: int,
+def run_pairing(agent: Player, partner: Player, layout: str, seeds: list[int], episodes_per_seed: int,
                 horizon_steps: int, parallel: bool, gif: bool) -> PairingResult:
     return evaluate_pairing(agent, partner, layout, seeds, episodes_per_seed // 2, horizon_steps, _runner(parallel),
                             keep_first_states=gif)
+
+
+def evaluate_players(cfg: EvaluateConfig) -> tuple[Player, Player]:
+    """``bnash evaluate``'s agent and partner, their models where ``cfg`` says."""
+    return (Player(cfg.agent, cfg.models_root, cfg.fallback_model_seed),
+            Player(cfg.partner, cfg.models_root, cfg.fallback_model_seed))
 
 
 def evaluate_command(cfg: EvaluateConfig, log: Any = print, job_key: str | None = None,
@@ -138,8 +99,7 @@ def evaluate_command(cfg: EvaluateConfig, log: Any = print, job_key: str | None 
     In a sweep, ``job_key`` (the job's overrides) tags the run and ``parent_run_id`` is the
     sweep's run; with ``skip_finished`` a job whose run already FINISHED is skipped.
     """
-    agent = player_spec(cfg.agent, cfg.models_root, cfg.fallback_model_seed)
-    partner = player_spec(cfg.partner, cfg.models_root, cfg.fallback_model_seed)
+    agent, partner = evaluate_players(cfg)
     layout = load_layout(cfg.env.layout).name
     params = {"config": dataclasses.asdict(cfg), "agent": agent.name, "partner": partner.name}
     run_name = f"{agent.name}+{partner.name}" + (f" [{job_key}]" if job_key else "")
@@ -163,25 +123,24 @@ def evaluate_command(cfg: EvaluateConfig, log: Any = print, job_key: str | None 
             **{k: v for k, v in pairing_metrics(result).items() if k.startswith("bnash/")}}
 
 
-Specs = tuple[dict[str, AgentSpec], dict[str, list[AgentSpec]]]
+Specs = tuple[dict[str, Player], dict[str, list[Player]]]
+
+
+def condition_agents(cfg: ExperimentConfig) -> dict[str, list[PlayerConfig]]:
+    """The agents of every condition, each Bayes-Nash one with the experiment's ``bayes_nash`` settings."""
+    return {c: [dataclasses.replace(a, bayes_nash=cfg.bayes_nash.apply(a.bayes_nash)) if is_bayes_nash(a) else a
+                for a in condition.agents]
+            for c, condition in cfg.conditions.items()}
 
 
 def experiment_specs(cfg: ExperimentConfig) -> Specs:
     """The partners and the agents of every condition, checked (models load) before any episode."""
     layout = load_layout(cfg.env.layout).name
-    partners = {name: player_spec(p, cfg.models_root, cfg.fallback_model_seed) for name, p in cfg.partners.items()}
-    conditions = {c: [player_spec(a, cfg.models_root, cfg.fallback_model_seed) for a in agents]
-                  for c, agents in cfg.conditions.items()}
+    partners = {name: Player(p, cfg.models_root, cfg.fallback_model_seed) for name, p in cfg.partners.items()}
+    conditions = {c: [Player(a, cfg.models_root, cfg.fallback_model_seed) for a in agents]
+                  for c, agents in condition_agents(cfg).items()}
     if not partners or not conditions:
         raise EvaluationConfigError("an experiment needs at least one partner and one condition")
-    if cfg.bayes_nash:
-        unknown = set(cfg.bayes_nash) - {f.name for f in dataclasses.fields(BayesNashSettings)}
-        if unknown:
-            raise EvaluationConfigError(f"bayes_nash has unknown settings {sorted(unknown)}")
-        for agents in conditions.values():
-            for spec in agents:
-                if spec.bayes_nash is not None:
-                    spec.bayes_nash = dataclasses.replace(spec.bayes_nash, **cfg.bayes_nash)
     check_players(layout, [*partners.values(), *(a for agents in conditions.values() for a in agents)],
                   cfg.seeds, cfg.episodes_per_seed)
     return partners, conditions
@@ -207,8 +166,8 @@ def experiment_command(cfg: ExperimentConfig, log: Any = print, specs: Specs | N
             for condition, agents in conditions.items():
                 for agent in agents:
                     t0 = time.time()
-                    child_params = {"experiment": exp_name, "condition": condition, "agent": agent_params(agent),
-                                    "partner": agent_params(partner), "env": dataclasses.asdict(cfg.env),
+                    child_params = {"experiment": exp_name, "condition": condition, "agent": player_params(agent.config),
+                                    "partner": player_params(partner.config), "env": dataclasses.asdict(cfg.env),
                                     "seeds": str(cfg.seeds), "episodes_per_seed": cfg.episodes_per_seed,
                                     "model_seeds": str(sorted({model_seed_for(agent, layout, s) for s in cfg.seeds}))}
                     with tracking.run(cfg.tracking.experiment, f"{exp_name}/{condition}/{agent.name}",
@@ -266,7 +225,7 @@ def experiment_command(cfg: ExperimentConfig, log: Any = print, specs: Specs | N
     (out_dir / "run_info.json").write_text(json.dumps({
         "wall_clock_s": round(time.time() - start, 1), "seeds": list(cfg.seeds), "model_seeds_used": seeds_used,
         "episodes_per_seed": cfg.episodes_per_seed, "layout": layout, "git_commit": tracking.git_commit(),
-        "bayes_nash": cfg.bayes_nash, "claim_tests": tests,
+        "bayes_nash": cfg.bayes_nash.given(), "claim_tests": tests,
     }, indent=2))
     log("\n" + table + "\n\nPaper's claims:\n" + claims)
     log(f"figures and table in {out_dir} ({time.time() - start:.0f} s)")

@@ -1,7 +1,7 @@
 """Evaluation of one pairing: an agent with a partner, over seeds and both player positions.
 
-Episodes are grouped in *units*, one per (seed, position): a unit builds fresh policies (model
-seed = the seed where such a model is shipped, else 0), plays its episodes as one batch in the
+Episodes are grouped in *units*, one per (seed, position): a unit builds fresh players
+(:class:`bnash.players.Player`) with the models of its seed (or the fallback model seed), plays its episodes as one batch in the
 simulator with a generator seeded by (seed, position), and returns per-episode returns plus the
 Bayes-Nash diagnostics. Units are independent, so results do not depend on how many workers run
 them (:mod:`bnash.evaluate.parallel` runs them on Ray).
@@ -13,92 +13,39 @@ Statistics follow the paper: per-seed mean over that seed's episodes (both posit
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from bnash.bayes_nash.agent import BayesNashAgent, BayesNashSettings
-from bnash.bayes_nash.types import TypeSpec, default_type_spec, load_types
+from bnash.bayes_nash.agent import BayesNashAgent
 from bnash.env.layouts import load_layout
 from bnash.episodes import mean_and_stderr, play_episodes
-from bnash.policies.base import Policy
-from bnash.policies.registry import NOOP_SPEC, SHIPPED_NAMES, SHIPPED_NOOP, resolve_policy, shipped_path
+from bnash.players import Player, shipped_names
+from bnash.policies.registry import shipped_path
 
 POSITIONS = ("agent_first", "agent_second")  # the agent in seat 0, or in seat 1
-
-
-@dataclass
-class AgentSpec:
-    """Who plays: a policy spec (``bnash.policies.registry``), or the Bayes-Nash agent.
-
-    Attributes:
-        name: label in results and MLflow.
-        policy: a policy spec; ignored when ``bayes_nash`` is set.
-        bayes_nash: the agent's settings, or None for a plain policy.
-        types: the Bayes-Nash type set: default type names or :class:`TypeSpec` dicts.
-        factory: a ready-made constructor ``layout -> Policy`` (e.g. a user class built by Hydra).
-    """
-
-    name: str
-    policy: str = "ppo_sp"
-    bayes_nash: BayesNashSettings | None = None
-    types: list[Any] = field(default_factory=list)
-    factory: Callable[[str], Policy] | None = None
-    models_dir: str | None = None  # where shipped names resolve; None: bnash/models
-    fallback_model_seed: int | None = None  # the model seed to use where episode seed s has no models
-
-    def build(self, layout: str, model_seed: int, horizon_steps: int = 400) -> Policy:
-        if self.factory is not None:
-            policy = self.factory(layout)
-        elif self.bayes_nash is not None:
-            self.bayes_nash.check()  # bad numbers are named before any model is loaded
-            specs = [t if isinstance(t, str | TypeSpec) else TypeSpec(**t) for t in self.types]
-            types = load_types(specs, layout, model_seed, self.models_dir)
-            policy = BayesNashAgent(types, self.bayes_nash, layout, name=self.name, horizon_steps=horizon_steps)
-        else:
-            policy = resolve_policy(self.policy, layout, model_seed, self.models_dir)
-        policy.check_layout(layout)
-        return policy
 
 
 class MissingModelError(ValueError):
     """A model seed's files are not shipped and no fallback was asked for."""
 
 
-def shipped_names(spec: AgentSpec) -> list[str]:
-    """The shipped model names a player needs: its policy, or every type's robot and human."""
-    if spec.factory is not None:
-        return []
-    specs = [spec.policy]
-    if spec.bayes_nash is not None:
-        specs = []
-        for t in spec.types:
-            typed = default_type_spec(t) if isinstance(t, str) else t if isinstance(t, TypeSpec) else TypeSpec(**t)
-            specs += [typed.robot, typed.human]
-    names = []
-    for s in specs:
-        while (noop := NOOP_SPEC.match(s)) is not None:  # noop(<base>,<p>) needs its base
-            s = noop["base"]
-        if s in SHIPPED_NAMES or SHIPPED_NOOP.match(s):
-            names.append(s)
-    return sorted(set(names))
-
-
-def model_seed_for(spec: AgentSpec, layout: str, seed: int) -> int:
+def model_seed_for(player: Player, layout: str, seed: int) -> int:
     """The training seed of the models a unit with episode seed ``seed`` uses: ``seed`` itself.
 
     Raises:
         MissingModelError: when a model of that seed is not shipped, naming the files and the
-            command that trains them; unless ``spec.fallback_model_seed`` is set, which is used then.
+            command that trains them; unless ``player.fallback_model_seed`` is set, which is used then.
     """
-    missing = [p for p in (shipped_path(n, layout, seed, spec.models_dir) for n in shipped_names(spec)) if not p.is_file()]
+    needed = (shipped_path(n, layout, seed, player.models_root) for n in shipped_names(player.config))
+    missing = [p for p in needed if not p.is_file()]
     if not missing:
         return seed
-    if spec.fallback_model_seed is not None:
-        return spec.fallback_model_seed
+    if player.fallback_model_seed is not None:
+        return player.fallback_model_seed
     raise MissingModelError(
-        f"{spec.name}: model seed {seed} on {layout} is missing {', '.join(str(p) for p in missing)}; train it with"
+        f"{player.name}: model seed {seed} on {layout} is missing {', '.join(str(p) for p in missing)}; train it with"
         f" `bnash pipeline layout={layout} seeds=[{seed}]`, or set fallback_model_seed=<seed> to play that seed's"
         " models for every episode seed (the results then say so)"
     )
@@ -117,8 +64,8 @@ class UnitResult:
 
 
 def run_unit(
-    agent: AgentSpec,
-    partner: AgentSpec,
+    agent: Player,
+    partner: Player,
     layout_name: str,
     seed: int,
     position: str,
@@ -182,8 +129,8 @@ def units_of(seeds: Sequence[int], positions: Sequence[str] = POSITIONS) -> list
 
 
 def evaluate_pairing(
-    agent: AgentSpec,
-    partner: AgentSpec,
+    agent: Player,
+    partner: Player,
     layout: str,
     seeds: Sequence[int],
     episodes_per_unit: int,

@@ -7,7 +7,8 @@ from collections.abc import Callable, Sequence
 
 import ray
 
-from bnash.evaluate.harness import AgentSpec, UnitResult, run_unit
+from bnash.evaluate.harness import UnitResult, run_unit
+from bnash.players import Player
 
 
 def ray_unit_runner(num_cpus_per_unit: float = 1.0) -> Callable[..., list[UnitResult]]:
@@ -15,7 +16,7 @@ def ray_unit_runner(num_cpus_per_unit: float = 1.0) -> Callable[..., list[UnitRe
     the (seed, position) units over Ray. Ray must be initialised."""
     task = ray.remote(num_cpus=num_cpus_per_unit, max_retries=0)(run_unit)
 
-    def run_units(agent: AgentSpec, partner: AgentSpec, layout: str, todo: Sequence[tuple[int, str]],
+    def run_units(agent: Player, partner: Player, layout: str, todo: Sequence[tuple[int, str]],
                   episodes_per_unit: int, horizon_steps: int, keep_first_states: bool = False) -> list[UnitResult]:
         futures = [
             task.remote(agent, partner, layout, s, p, episodes_per_unit, horizon_steps,  # type: ignore[call-arg]

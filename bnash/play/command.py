@@ -13,36 +13,20 @@ import torch
 
 from bnash.config import PlayConfig, PlayerConfig
 from bnash.env.layouts import load_layout
-from bnash.evaluate.harness import AgentSpec
 from bnash.play.server import PlayServer, PlaySettings
 from bnash.play.workers import AgentBuild
+from bnash.players import is_bayes_nash, player_label
 
 MIN_TICK_MS = 10  # below this the page cannot draw every frame
 MAX_PORT = 65535
 
 
-def agent_spec(cfg: PlayerConfig, models_root: str | None) -> AgentSpec:
-    """The agent as the evaluator builds it: a policy spec, Bayes-Nash with its types, or a user's
-    class (``_target_``). User classes go through the evaluator's own builder, which imports Ray,
-    so only they pay for it."""
-    if cfg._target_:
-        from bnash.evaluate.experiment import player_spec
-
-        return player_spec(cfg, models_root)
-    if cfg.kind == "bayes_nash":
-        return AgentSpec(name=cfg.name or "bayes_nash", bayes_nash=cfg.bayes_nash, types=list(cfg.types), models_dir=models_root)
-    if cfg.kind != "policy":
-        raise ValueError(f"agent.kind must be 'policy' or 'bayes_nash', got {cfg.kind!r}")
-    return AgentSpec(name=cfg.name or cfg.policy, policy=cfg.policy, models_dir=models_root)
-
-
 def agent_label(cfg: PlayerConfig) -> str:
-    if cfg._target_:
-        return cfg.name or cfg._target_
-    if cfg.kind == "bayes_nash":
-        types = ", ".join(map(str, cfg.types))
-        return f"{cfg.name or 'Bayes-Nash'} (types {types}; k={cfg.bayes_nash.k}, H={cfg.bayes_nash.horizon})"
-    return cfg.name or cfg.policy
+    """The agent as the page names it: the player's label, with a Bayes-Nash agent's types, k and H."""
+    if not is_bayes_nash(cfg):
+        return player_label(cfg)
+    types = ", ".join(map(str, cfg.types))
+    return f"{cfg.name or 'Bayes-Nash'} (types {types}; k={cfg.bayes_nash.k}, H={cfg.bayes_nash.horizon})"
 
 
 def check_play(cfg: PlayConfig) -> PlaySettings:

@@ -30,6 +30,7 @@ from bnash.config import PlayerConfig
 from bnash.env.layouts import Layout, load_layout
 from bnash.env.state import BatchState
 from bnash.play.game import AgentSeat, Plan
+from bnash.players import build_player
 from bnash.policies.base import Policy
 
 
@@ -48,9 +49,7 @@ class AgentBuild:
     horizon_steps: int
 
     def make(self) -> Policy:
-        from bnash.play.command import agent_spec  # the one builder of the command, also in the workers
-
-        return agent_spec(self.player, self.models_root).build(self.layout, self.model_seed, self.horizon_steps)
+        return build_player(self.player, self.layout, self.model_seed, self.models_root, self.horizon_steps)
 
 
 def _serve(conn: multiprocessing.connection.Connection, build: AgentBuild,

@@ -17,7 +17,7 @@ from typing import Any
 import ray
 
 from bnash import tracking
-from bnash.config import PartnerConfig, PopulationConfig, PPOTrainConfig
+from bnash.config import PartnerConfig, PartnerKind, PopulationConfig, PPOTrainConfig
 from bnash.train.ppo import TrainingError, check_config, train_ppo
 
 
@@ -32,7 +32,7 @@ def member_config(cfg: PopulationConfig, noop_prob: float) -> PPOTrainConfig:
     shared.update(
         name=name,
         kind="ppo_noop",
-        partner=PartnerConfig(kind="fixed", policy=cfg.partner_policy, noop_prob=noop_prob),
+        partner=PartnerConfig(kind=PartnerKind.fixed, policy=cfg.partner_policy, noop_prob=noop_prob),
         run_dir=str(Path(cfg.run_dir) / f"p{noop_prob:g}"),
         export_path=str(Path(cfg.export_dir) / f"{name}_s{cfg.seed}.pt") if cfg.export_dir else None,
         init_from=cfg.partner_policy if cfg.init_from_partner else None,

@@ -10,10 +10,12 @@ partners:
   exp2_h_proxy: {name: H_proxy, policy: h_proxy}
 conditions:
   without_human_data:
-    - {name: PPO_SP, policy: ppo_sp}
-    - {name: PPO_noop0.75, policy: ppo_noop0.75}
-    - {name: Bayes-Nash, kind: bayes_nash, types: [ppo_sp, ppo_noop0.75]}
+    agents:
+      - {name: PPO_SP, policy: ppo_sp}
+      - {name: PPO_noop0.75, policy: ppo_noop0.75}
+      - {name: Bayes-Nash, kind: bayes_nash, types: [ppo_sp, ppo_noop0.75]}
   with_human_data:
-    - {name: PPO_BC, policy: ppo_bc}
-    - {name: PPO_noop0.75, policy: ppo_noop0.75}
-    - {name: Bayes-Nash, kind: bayes_nash, types: [ppo_bc, ppo_noop0.75]}
+    agents:
+      - {name: PPO_BC, policy: ppo_bc}
+      - {name: PPO_noop0.75, policy: ppo_noop0.75}
+      - {name: Bayes-Nash, kind: bayes_nash, types: [ppo_bc, ppo_noop0.75]}

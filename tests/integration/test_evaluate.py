@@ -11,7 +11,9 @@ import pytest
 
 from bnash import tracking
 from bnash.cli import main
-from bnash.evaluate.harness import AgentSpec, evaluate_pairing, run_unit
+from bnash.config import PlayerConfig
+from bnash.evaluate.harness import evaluate_pairing, run_unit
+from bnash.players import Player
 
 FAST = ["env.horizon_steps=30", "seeds=[0,1]", "episodes_per_seed=2", "parallel=false", "gif=false"]
 
@@ -58,7 +60,7 @@ def test_bad_evaluation_config_fails_before_any_episode(tmp_path: Path) -> None:
 
 
 def test_results_do_not_depend_on_how_units_are_run() -> None:
-    agent, partner = AgentSpec("random", policy="random"), AgentSpec("noop", policy="noop(random,0.5)")
+    agent, partner = Player(PlayerConfig(policy="random")), Player(PlayerConfig(name="noop", policy="noop(random,0.5)"))
     serial = evaluate_pairing(agent, partner, "cramped_room", [0, 1, 2], 2, 25)
 
     def reversed_runner(a, p, layout, todo, n, horizon):  # another worker order
@@ -78,8 +80,8 @@ def test_the_episode_gif_is_readable_and_shows_the_score(tmp_path: Path, capsys)
 
     from bnash.evaluate.harness import run_unit
 
-    unit = run_unit(AgentSpec("ppo_sp", policy="ppo_sp"), AgentSpec("ppo_sp", policy="ppo_sp"), "cramped_room", 0,
-                    "agent_first", 1, 60, keep_states=True)
+    ppo_sp = Player(PlayerConfig(policy="ppo_sp"))
+    unit = run_unit(ppo_sp, ppo_sp, "cramped_room", 0, "agent_first", 1, 60, keep_states=True)
     assert unit.states is not None and unit.scores is not None and len(unit.scores) == len(unit.states) == 61
     assert unit.scores[-1] == unit.sparse_returns[0] and unit.scores == sorted(unit.scores)
     main(["evaluate", *[o for o in FAST if o != "gif=false"], "gif=true", "agent.kind=policy", "agent.policy=ppo_sp",

@@ -68,6 +68,13 @@ def test_pipeline_checks_every_stage_before_the_first(tmp_path: Path) -> None:
         (["train", "sp", "ray.num_cpus=0"], "ray.num_cpus must be at least 1"),
         (["evaluate", "tracking.root=http://127.0.0.1:9"], "no MLflow server answers at http://127.0.0.1:9/health"),
         (["evaluate", "+sweep=smoke", "hydra.launcher.num_cpus=0"], "hydra.launcher: num_cpus must be at least 1"),
+        # Kinds are enums: Hydra refuses a bad one while composing, and bnash says so in one line.
+        (["evaluate", "agent.kind=magic"],
+         "bnash evaluate: Error merging override agent.kind=magic: Invalid value 'magic', expected one of [policy, bayes_nash]"),
+        (["experiment", "bayes_nash.leaf_value=oracle"], "Invalid value 'oracle', expected one of [none, critic]"),
+        (["experiment", "bayes_nash.depth=3"], "Key 'depth' not in 'BayesNashOverrides'"),
+        (["train", "sp", "partner.kind=both"], "Invalid value 'both', expected one of [self_play, fixed]"),
+        (["evaluate", "episodes_per_seed=many"], "Value 'many' of type 'str' could not be converted to Integer"),
     ],
 )
 def test_a_bad_value_is_one_line_before_any_work(args: list[str], message: str, tmp_path: Path) -> None:
