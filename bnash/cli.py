@@ -175,21 +175,29 @@ def train_bc(cfg: DictConfig) -> None:
         print(f"{summary['model']}: {summary['policy_path']}")
 
 
+def _check_evaluation(conf: EvaluateConfig | ExperimentConfig) -> None:
+    """What every evaluation command checks first: the game, where Ray runs, where MLflow writes."""
+    from bnash import tracking
+    from bnash.runtime.ray_session import check_ray_config
+
+    conf.env.check()
+    check_ray_config(conf.ray)
+    tracking.check_root(conf.tracking.root)
+
+
 @hydra.main(config_path=CONF_DIR, config_name="evaluate", version_base="1.3")
 def evaluate(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
 
-    from bnash import sweeps, tracking
+    from bnash import sweeps
     from bnash.evaluate.experiment import check_players, evaluate_command, evaluate_players
-    from bnash.runtime.ray_session import check_ray_config, ray_session
+    from bnash.runtime.ray_session import ray_session
 
     conf = _to_object(cfg)
     assert isinstance(conf, EvaluateConfig)
 
     def check() -> None:
-        conf.env.check()
-        check_ray_config(conf.ray)
-        tracking.check_root(conf.tracking.root)
+        _check_evaluation(conf)
         check_players(conf.env.layout, list(evaluate_players(conf)), conf.seeds, conf.episodes_per_seed)
 
     _fail_fast("evaluate", check)
@@ -203,17 +211,14 @@ def evaluate(cfg: DictConfig) -> None:
 
 @hydra.main(config_path=CONF_DIR, config_name="experiment", version_base="1.3")
 def experiment(cfg: DictConfig) -> None:
-    from bnash import tracking
     from bnash.evaluate.experiment import experiment_command, experiment_specs
-    from bnash.runtime.ray_session import check_ray_config, ray_session
+    from bnash.runtime.ray_session import ray_session
 
     conf = _to_object(cfg)
     assert isinstance(conf, ExperimentConfig)
 
     def check() -> Any:
-        conf.env.check()
-        check_ray_config(conf.ray)
-        tracking.check_root(conf.tracking.root)
+        _check_evaluation(conf)
         return experiment_specs(conf)
 
     specs = _fail_fast("experiment", check)
