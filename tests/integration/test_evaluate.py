@@ -48,8 +48,9 @@ def test_bad_evaluation_config_fails_before_any_episode(tmp_path: Path) -> None:
         (["episodes_per_seed=0"], "episodes_per_seed must be an even number >= 2"),
         (["env.layout=atlantis"], "unknown layout 'atlantis'"),
         (["partner.policy=/nowhere/model.pt"], "policy file '/nowhere/model.pt' does not exist"),
-        (["partner.policy=h_proxy", "fallback_model_seed=null"],
-         "cramped_room/h_proxy_s1.pt; train it with `bnash pipeline layout=cramped_room seeds=[1]`"),
+        # An empty models folder: the shipped one may come to hold every seed.
+        (["partner.policy=h_proxy", "fallback_model_seed=null", f"models_root={tmp_path / 'models'}"],
+         "cramped_room/h_proxy_s0.pt; train it with `bnash pipeline layout=cramped_room seeds=[0]`"),
     ]
     for overrides, message in cases:
         with pytest.raises(SystemExit) as err:
