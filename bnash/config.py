@@ -80,6 +80,7 @@ class PPOSettings:
     entropy_coeff_end: float = 0.01  # ... falling linearly to this
     entropy_anneal_env_steps: int = 1_500_000  # ... over this many env steps
     shaping_anneal_env_steps: int = 1_500_000  # shaped-reward factor falls from 1 to 0 over these steps
+    runner: str = "batched"  # batched: all of a runner's games in one call (BatchedGamesRunner); rllib: RLlib's stock runner
     num_env_runners: int = 2  # sampling actors (0: sample in the training process)
     num_envs_per_env_runner: int = 8  # games per actor, stepped together
     num_cpus_per_env_runner: float = 1.0  # Ray CPUs reserved per actor

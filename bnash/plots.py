@@ -150,6 +150,23 @@ def ppo_learning_curve_png(history: Sequence[Mapping[str, float]], path: str | P
     return path
 
 
+def learning_curves_png(runs: Mapping[str, Sequence[Mapping[str, float]]], path: str | Path, title: str) -> Path:
+    """The sparse return of several training runs against env steps, one line each (e.g. two trainers)."""
+    path = Path(path)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for label, history in runs.items():
+        ax.plot([h["env_steps"] for h in history], [h["train/sparse_return"] for h in history], label=label)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("sparse return per 400-step episode")
+    ax.set_title(title)
+    ax.legend(loc="lower right", fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def belief_accuracy_png(curves: Mapping[str, np.ndarray], path: str | Path) -> Path:
     """Per partner, the share of episodes whose belief has the true type on top after each step."""
     path = Path(path)

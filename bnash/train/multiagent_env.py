@@ -369,17 +369,20 @@ def _action_index(action_dict: MultiAgentDict, agent: str, agents: list[str]) ->
 # --- Reaching the envs of an RLlib env runner -------------------------------------------------
 
 
-def envs_of_runner(env_runner: Any) -> list[OvercookedMultiAgentEnv]:
+def envs_of_runner(env_runner: Any) -> list[Any]:
     """The Overcooked envs an RLlib env runner steps, unwrapped.
 
     In RLlib 2.61 a ``MultiAgentEnvRunner`` holds ``env_runner.env``, a ``SyncVectorMultiAgentEnv``
     whose list ``.envs`` has one ``gym.make`` wrapper per ``num_envs_per_env_runner``;
-    ``.unwrapped`` of each is the env itself. The local runner of a group with remote runners
+    ``.unwrapped`` of each is the env itself. bnash's ``BatchedGamesRunner`` holds one
+    ``GameBatch``, which has the same setters. The local runner of a group with remote runners
     builds no env (``env_runner.env is None``), so it yields an empty list.
     """
     vector_env = getattr(env_runner, "env", None)
     if vector_env is None:
         return []
+    if hasattr(vector_env, "set_shaping_factor"):  # a GameBatch: all of the runner's games
+        return [vector_env]
     subs = getattr(vector_env, "envs", [vector_env])
     return [sub.unwrapped for sub in subs if isinstance(sub.unwrapped, OvercookedMultiAgentEnv)]
 

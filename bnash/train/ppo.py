@@ -36,6 +36,7 @@ import numpy as np
 import torch
 from ray.rllib.algorithms.ppo import PPOConfig
 from ray.rllib.callbacks.callbacks import RLlibCallback
+from ray.rllib.core import DEFAULT_MODULE_ID
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
@@ -47,6 +48,7 @@ from bnash.evaluate.rollout import mean_and_stderr, play_episodes
 from bnash.policies.artifact import EncodingSpec, PolicyArtifactError, TorchPolicy, load_policy, save_policy
 from bnash.policies.base import NoopPartner, Policy, StayPolicy
 from bnash.policies.nets import NetSpec, PolicyNet
+from bnash.train.batched_runner import BATCHED_ENV, BatchedGamesRunner
 from bnash.train.module import BnashPPOModule, FrozenPartnerModule
 from bnash.train.multiagent_env import (
     OvercookedMultiAgentEnv,
@@ -100,45 +102,23 @@ class SparseReturnCallback(RLlibCallback):
             metrics_logger.log_value("shaped_return", episode.custom_data.get("shaped", 0.0), reduce="mean", window=100)
 
 
+RUNNERS = ("batched", "rllib")  # train.runner: bnash's BatchedGamesRunner, or RLlib's stock multi-agent runner
+
+
+def learner_module_id(cfg: PPOTrainConfig) -> str:
+    """The RLModule that learns: RLlib's default module with the batched runner (single-agent),
+    else the shared (self-play) or learner module of the multi-agent setup."""
+    if cfg.train.runner == "batched":
+        return DEFAULT_MODULE_ID
+    return SHARED if cfg.partner.kind == "self_play" else LEARNER
+
+
 def build_rllib_config(cfg: PPOTrainConfig, partner_path: str | None, init_from: str | None = None) -> PPOConfig:
     """The chained RLlib config for ``cfg``; ``partner_path`` None means self-play."""
     p = cfg.train
-    spec = net_spec(cfg)
-    learner_spec = RLModuleSpec(module_class=BnashPPOModule, model_config={"net_spec": spec.to_dict()})
-    env_config = {
-        "layout": cfg.env.layout,
-        "horizon_steps": cfg.env.horizon_steps,
-        "observation": cfg.env.observation,
-        "shaping_factor": 1.0,
-        "shuffle_positions": cfg.env.shuffle_positions,
-        "seed": cfg.seed,
-    }
-    if cfg.partner.kind != "self_play":
-        env_config["partner_observation"] = partner_observation(cfg)
-        if cfg.partner.share_schedule:
-            env_config["partner_share"] = partner_share(cfg, 0)
-    if cfg.partner.kind == "self_play":
-        modules = {SHARED: learner_spec}
-        mapping, to_train = _self_play_mapping, [SHARED]
-    else:
-        partner_spec = RLModuleSpec(
-            module_class=FrozenPartnerModule,
-            model_config={"policy_path": partner_path, "noop_prob": cfg.partner.noop_prob},
-        )
-        modules = {LEARNER: learner_spec, PARTNER: partner_spec}
-        mapping, to_train = _partner_mapping, [LEARNER]
     entropy_schedule = [[0, p.entropy_coeff_start], [max(1, p.entropy_anneal_env_steps), p.entropy_coeff_end]]
-    return (
+    config = (
         PPOConfig()
-        .environment(OvercookedMultiAgentEnv, env_config=env_config)
-        .env_runners(
-            num_env_runners=p.num_env_runners,
-            num_envs_per_env_runner=p.num_envs_per_env_runner,
-            num_cpus_per_env_runner=p.num_cpus_per_env_runner,  # type: ignore[arg-type]  # Ray takes fractions
-            rollout_fragment_length="auto",
-        )
-        .multi_agent(policies=set(modules), policy_mapping_fn=mapping, policies_to_train=to_train)  # type: ignore[arg-type]
-        .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs=modules))
         .training(
             lr=p.lr,
             gamma=p.gamma,
@@ -154,8 +134,77 @@ def build_rllib_config(cfg: PPOTrainConfig, partner_path: str | None, init_from:
             num_epochs=p.num_epochs,
         )
         .learners(num_learners=0)
-        .callbacks(SparseReturnCallback)
         .debugging(seed=cfg.seed)
+    )
+    if p.runner == "batched":
+        return _batched_sampling(config, cfg, partner_path)
+    return _multi_agent_sampling(config, cfg, partner_path)
+
+
+def _env_config(cfg: PPOTrainConfig) -> dict[str, Any]:
+    env_config: dict[str, Any] = {
+        "layout": cfg.env.layout,
+        "horizon_steps": cfg.env.horizon_steps,
+        "observation": cfg.env.observation,
+        "shaping_factor": 1.0,
+        "shuffle_positions": cfg.env.shuffle_positions,
+        "seed": cfg.seed,
+    }
+    if cfg.partner.kind != "self_play":
+        env_config["partner_observation"] = partner_observation(cfg)
+        if cfg.partner.share_schedule:
+            env_config["partner_share"] = partner_share(cfg, 0)
+    return env_config
+
+
+def _learner_spec(cfg: PPOTrainConfig) -> RLModuleSpec:
+    return RLModuleSpec(module_class=BnashPPOModule, model_config={"net_spec": net_spec(cfg).to_dict()})
+
+
+def _batched_sampling(config: PPOConfig, cfg: PPOTrainConfig, partner_path: str | None) -> PPOConfig:
+    """Single-agent PPO on every learner seat; the partner plays inside the runner's :class:`GameBatch`."""
+    p = cfg.train
+    env_config = _env_config(cfg)
+    if cfg.partner.kind != "self_play":
+        env_config |= {"partner_policy": partner_path, "partner_noop_prob": cfg.partner.noop_prob}
+    return (
+        config.environment(env=BATCHED_ENV, env_config=env_config)
+        .env_runners(
+            env_runner_cls=BatchedGamesRunner,
+            num_env_runners=p.num_env_runners,
+            num_envs_per_env_runner=p.num_envs_per_env_runner,
+            num_cpus_per_env_runner=p.num_cpus_per_env_runner,  # type: ignore[arg-type]  # Ray takes fractions
+            rollout_fragment_length="auto",
+        )
+        .rl_module(rl_module_spec=_learner_spec(cfg))
+    )
+
+
+def _multi_agent_sampling(config: PPOConfig, cfg: PPOTrainConfig, partner_path: str | None) -> PPOConfig:
+    """RLlib's stock multi-agent runner on one :class:`OvercookedMultiAgentEnv` per game."""
+    p = cfg.train
+    learner_spec = _learner_spec(cfg)
+    if cfg.partner.kind == "self_play":
+        modules = {SHARED: learner_spec}
+        mapping, to_train = _self_play_mapping, [SHARED]
+    else:
+        partner_spec = RLModuleSpec(
+            module_class=FrozenPartnerModule,
+            model_config={"policy_path": partner_path, "noop_prob": cfg.partner.noop_prob},
+        )
+        modules = {LEARNER: learner_spec, PARTNER: partner_spec}
+        mapping, to_train = _partner_mapping, [LEARNER]
+    return (
+        config.environment(OvercookedMultiAgentEnv, env_config=_env_config(cfg))
+        .env_runners(
+            num_env_runners=p.num_env_runners,
+            num_envs_per_env_runner=p.num_envs_per_env_runner,
+            num_cpus_per_env_runner=p.num_cpus_per_env_runner,  # type: ignore[arg-type]  # Ray takes fractions
+            rollout_fragment_length="auto",
+        )
+        .multi_agent(policies=set(modules), policy_mapping_fn=mapping, policies_to_train=to_train)  # type: ignore[arg-type]
+        .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs=modules))
+        .callbacks(SparseReturnCallback)
     )
 
 
@@ -204,8 +253,7 @@ def _check_share_schedule(cfg: PPOTrainConfig) -> None:
 
 
 def _learner_module(algo: Any, cfg: PPOTrainConfig) -> BnashPPOModule:
-    module_id = SHARED if cfg.partner.kind == "self_play" else LEARNER
-    module = algo.get_module(module_id)
+    module = algo.get_module(learner_module_id(cfg))
     assert isinstance(module, BnashPPOModule)
     return module
 
@@ -235,7 +283,7 @@ def _init_learner_from(algo: Any, cfg: PPOTrainConfig, path: str) -> None:
     check_observation(cfg.env.observation, source.encoding.observation, f"init_from {path!r}")
     if source.net.spec.to_dict() != net_spec(cfg).to_dict():
         raise TrainingError(f"init_from {path!r} has network {source.net.spec}, this run builds {net_spec(cfg)}")
-    module_id = SHARED if cfg.partner.kind == "self_play" else LEARNER
+    module_id = learner_module_id(cfg)
     weights = {k: v.clone() for k, v in source.net.state_dict().items()}
 
     def load(learner: Any) -> None:
@@ -365,6 +413,8 @@ def check_config(cfg: PPOTrainConfig, pending: Collection[str] = ()) -> None:
         )
     if cfg.env.observation not in OBSERVATION_KINDS:
         raise TrainingError(f"env.observation must be one of {list(OBSERVATION_KINDS)}, got {cfg.env.observation!r}")
+    if cfg.train.runner not in RUNNERS:
+        raise TrainingError(f"train.runner must be one of {list(RUNNERS)}, got {cfg.train.runner!r}")
     if cfg.partner.kind not in ("self_play", "fixed"):
         raise TrainingError(f"partner.kind must be 'self_play' or 'fixed', got {cfg.partner.kind!r}")
     _check_share_schedule(cfg)
@@ -386,6 +436,13 @@ def check_config(cfg: PPOTrainConfig, pending: Collection[str] = ()) -> None:
             saved = json.loads(progress.read_text())
         except json.JSONDecodeError as err:
             raise TrainingError(f"checkpoint progress file {progress} is corrupt: {err}") from err
+        # Progress files written before train.runner existed came from RLlib's stock runner.
+        if saved.get("runner", "rllib") != cfg.train.runner:
+            raise TrainingError(
+                f"checkpoint in {cfg.run_dir} was trained with train.runner={saved.get('runner', 'rllib')!r}, whose"
+                f" modules differ from train.runner={cfg.train.runner!r}: resume with train.runner="
+                f"{saved.get('runner', 'rllib')}, or overwrite=true to start over"
+            )
         if saved.get("net_spec") != net_spec(cfg).to_dict() or saved.get("layout") != load_layout(cfg.env.layout).name:
             raise TrainingError(
                 f"checkpoint in {cfg.run_dir} is incompatible: it was trained for layout {saved.get('layout')!r} with"
@@ -498,7 +555,7 @@ def train_ppo(cfg: PPOTrainConfig, parent_run_id: str | None = None, log: Any = 
             shutil.rmtree(run_dir / name, ignore_errors=True)
         progress_path.unlink(missing_ok=True)
     run_dir.mkdir(parents=True, exist_ok=True)
-    module_id = SHARED if cfg.partner.kind == "self_play" else LEARNER
+    module_id = learner_module_id(cfg)
     algo = build_rllib_config(cfg, cfg.partner.policy).build_algo()
     history: list[dict[str, float]] = saved.get("history", [])
     env_steps = int(saved.get("env_steps", 0))
@@ -625,6 +682,7 @@ def _checkpoint(algo: Any, cfg: PPOTrainConfig, run_dir: Path, iteration: int, e
         "history": history,
         "net_spec": net_spec(cfg).to_dict(),
         "layout": load_layout(cfg.env.layout).name,
+        "runner": cfg.train.runner,
         "checkpoint": {"sha256": digest, "files": hashes},
     }
     tmp = run_dir / f"{PROGRESS_FILE}.tmp"

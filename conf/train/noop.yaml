@@ -5,5 +5,6 @@ shaping_anneal_env_steps: 500000
 entropy_coeff_start: 0.03
 entropy_coeff_end: 0.01
 entropy_anneal_env_steps: 500000
+runner: batched
 num_env_runners: 0                # each member samples inside its own Ray task
-num_envs_per_env_runner: 8
+num_envs_per_env_runner: 32

@@ -4,5 +4,6 @@ shaping_anneal_env_steps: 1000000
 entropy_coeff_start: 0.03
 entropy_coeff_end: 0.01
 entropy_anneal_env_steps: 1000000
-num_env_runners: 2
-num_envs_per_env_runner: 8
+runner: batched
+num_env_runners: 0                # sample in the driver (see sp.yaml)
+num_envs_per_env_runner: 32

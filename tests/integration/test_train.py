@@ -75,6 +75,14 @@ def test_one_iteration_of_train_sp_logs_a_run_and_exports_a_loadable_policy(loca
     assert (tmp_path / "run" / "learning_curve.png").stat().st_size > 1000
 
 
+def test_the_stock_rllib_runner_still_trains_and_a_checkpoint_keeps_its_runner(local_ray, tmp_path: Path) -> None:
+    common = [*TINY, f"tracking.root={tmp_path / 'mlruns'}", f"run_dir={tmp_path / 'run'}", f"hydra.run.dir={tmp_path / 'h'}"]
+    main(["train", "sp", *common, "train.runner=rllib", f"export_path={tmp_path / 'p.pt'}"])
+    assert load_policy(tmp_path / "p.pt").metadata["env_steps"] >= 400
+    with pytest.raises(SystemExit, match="was trained with train.runner='rllib'"):
+        main(["train", "sp", *common, "resume=true", "train.runner=batched"])
+
+
 # Resume (after a SIGKILL, with checkpoint hashes, each step logged once): tests/integration/test_faults.py.
 
 
@@ -98,6 +106,7 @@ def test_population_trains_every_member_as_a_child_run(local_ray, tmp_path: Path
         (["env.layout=nowhere"], "unknown layout 'nowhere'; known layouts: "),
         (["train.total_env_steps=0"], "train.total_env_steps must be positive, got 0"),
         (["train.minibatch_size=5000", "train.train_batch_size=400"], "must not exceed"),
+        (["train.runner=fast"], "train.runner must be one of ['batched', 'rllib'], got 'fast'"),
         (["resume=true", "run_dir=/nonexistent/run"], "progress.json does not exist"),
         (["partner.kind=fixed", "partner.policy=/nonexistent.pt"], "policy file '/nonexistent.pt' does not exist"),
     ],
