@@ -18,6 +18,8 @@ Ray must be initialised to run it.
 from __future__ import annotations
 
 import dataclasses
+import json
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -168,6 +170,20 @@ def _needs_data(cfg: PipelineConfig) -> bool:
         return True
 
 
+STAGE_TIMES = "stage_times.json"  # per seed, in run_root/<layout>/seed<s>/: wall-clock seconds of each stage run
+
+
+def _record_stage_time(cfg: PipelineConfig, seed: int, stage: str, seconds: float, resumed: bool) -> None:
+    """Add one stage's wall-clock time to the seed's ``stage_times.json`` (a resumed stage's time is
+    only its last part, and says so)."""
+    path = Path(cfg.run_root) / load_layout(cfg.layout).name / f"seed{seed}" / STAGE_TIMES
+    path.parent.mkdir(parents=True, exist_ok=True)
+    times = json.loads(path.read_text()) if path.is_file() else {}
+    times[stage] = {"seconds": round(seconds, 1), "resumed": resumed,
+                    "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    path.write_text(json.dumps(times, indent=1))
+
+
 def run_pipeline(cfg: PipelineConfig, log: Any = print) -> dict[str, Any]:
     """Run every stage; returns the experiment's results (empty with ``run_experiments=false``)."""
     from bnash.evaluate.experiment import experiment_command
@@ -191,7 +207,9 @@ def run_pipeline(cfg: PipelineConfig, log: Any = print) -> dict[str, Any]:
                 continue
             resuming = isinstance(stages[stage], PPOTrainConfig) and stages[stage].resume
             log(f"[pipeline] seed {seed}: {'resuming' if resuming else 'training'} {stage}")
+            started = time.time()
             runners[stage](stages[stage])
+            _record_stage_time(cfg, seed, stage, time.time() - started, resuming)
     if not cfg.run_experiments:
         return {}
     # The experiment resolves the shipped names in this pipeline's models folder, seed by seed.

@@ -34,3 +34,5 @@ def test_pipeline_trains_every_stage_then_runs_the_experiments(human_data_dir: P
     results = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert set(results) >= {"exp2_h_proxy/with_human_data/Bayes-Nash", "exp1_ppo_sp/without_human_data/PPO_SP"}
     assert (tmp_path / "out" / "figure2_exp2_h_proxy.png").is_file()
+    times = json.loads((tmp_path / "runs" / "cramped_room" / "seed3" / "stage_times.json").read_text())
+    assert set(times) == {"sp", "noop", "bc", "ppo_bc"} and all(t["seconds"] > 0 for t in times.values())
