@@ -7,4 +7,4 @@ entropy_coeff_end: 0.01
 entropy_anneal_env_steps: 500000
 runner: batched
 num_env_runners: 0                # each member samples inside its own Ray task
-num_envs_per_env_runner: 32
+num_envs_per_env_runner: 30       # one whole episode per game per 12,000-step batch

@@ -6,4 +6,4 @@ entropy_coeff_end: 0.01
 entropy_anneal_env_steps: 1000000
 runner: batched
 num_env_runners: 0                # sample in the driver (see sp.yaml)
-num_envs_per_env_runner: 32
+num_envs_per_env_runner: 30       # one whole episode per game per 12,000-step batch

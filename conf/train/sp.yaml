@@ -7,4 +7,4 @@ entropy_anneal_env_steps: 1500000
 num_epochs: 4                     # the learner's update is ~70% of an iteration; 4 epochs still reach 200 (README, Training speed)
 runner: batched                   # all games of a runner in one numba call (bnash/train/batched_runner.py)
 num_env_runners: 0                # sample in the driver: no transfer, and PPO samples and learns in turn anyway
-num_envs_per_env_runner: 32       # games stepped together
+num_envs_per_env_runner: 30       # games stepped together: 30 x 400 steps = one whole episode per game per 12,000-step batch
