@@ -267,8 +267,10 @@ def export_policy(algo: Any, cfg: PPOTrainConfig, path: Path, env_steps: int, na
     metadata = {
         "layout": encoding.layout,
         "seed": cfg.seed,
+        "stage": cfg.kind,
         "env_steps": int(env_steps),
         "git_commit": tracking.git_commit(),
+        "runner": cfg.train.runner,
         "partner": cfg.partner.kind,
         "noop_prob": cfg.partner.noop_prob,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),

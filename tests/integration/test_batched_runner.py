@@ -140,3 +140,25 @@ def test_the_trainer_setters_reach_the_runners_batch(tmp_path: Path) -> None:
     assert set_partner_share_on_runner(runner, value=0.75) == [0.75]
     episodes = runner.sample(num_timesteps=40)
     assert 4 <= len(episodes) <= 8 and all(len(e) == 10 for e in episodes)
+
+
+def test_with_a_partner_each_learner_seat_sees_and_earns_what_agent_0_does_in_the_env() -> None:
+    games, steps = 6, 40
+    config = {"layout": LAYOUT, "horizon_steps": steps, "shaping_factor": 1.0}
+    batch = GameBatch({**config, "partner_noop_prob": 1.0}, games, seed=5)
+    obs = batch.reset()
+    assert set(batch.seat_index) == {0, 1}  # seats are shuffled per game
+    envs = [OvercookedMultiAgentEnv(config) for _ in range(games)]
+    for g, env in enumerate(envs):
+        env.reset()
+        env.set_state(batch.state.select([g]), seat_of_agent=(int(batch.seat_index[g]), 1 - int(batch.seat_index[g])))
+    rng = np.random.default_rng(2)
+    for _ in range(steps):
+        actions = rng.integers(0, C.NUM_ACTIONS, games)
+        result = batch.step(actions)
+        for g, env in enumerate(envs):
+            np.testing.assert_array_equal(obs[g], env.observe()["agent_0"])
+            env_obs, rewards, *_ = env.step({"agent_0": int(actions[g]), "agent_1": C.STAY})
+            assert result.rewards[g] == pytest.approx(rewards["agent_0"])
+            np.testing.assert_array_equal(result.observations[g], env_obs["agent_0"])
+        obs = result.observations
