@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import ray
 import torch
+from budgets import TINY_PPO
 
 from bnash import tracking
 from bnash.cli import main
@@ -22,16 +23,7 @@ from bnash.train.module import FrozenPartnerModule
 
 pytestmark = pytest.mark.slow
 
-TINY = [
-    "train.total_env_steps=400",
-    "train.train_batch_size=400",
-    "train.minibatch_size=200",
-    "train.num_epochs=1",
-    "train.num_env_runners=0",
-    "train.num_envs_per_env_runner=1",
-    "eval_episodes=2",
-    "checkpoint_every_iterations=1",
-]
+TINY = [*TINY_PPO, "checkpoint_every_iterations=1"]
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +71,7 @@ def test_the_stock_rllib_runner_still_trains_and_a_checkpoint_keeps_its_runner(l
     common = [*TINY, f"tracking.root={tmp_path / 'mlruns'}", f"run_dir={tmp_path / 'run'}", f"hydra.run.dir={tmp_path / 'h'}"]
     main(["train", "sp", *common, "train.runner=rllib", f"export_path={tmp_path / 'p.pt'}"])
     assert load_policy(tmp_path / "p.pt").metadata["env_steps"] >= 400
-    with pytest.raises(SystemExit, match="was trained with train.runner='rllib'"):
+    with pytest.raises(SystemExit, match=r"was trained with train\.runner='rllib'"):
         main(["train", "sp", *common, "resume=true", "train.runner=batched"])
 
 
@@ -106,7 +98,7 @@ def test_population_trains_every_member_as_a_child_run(local_ray, tmp_path: Path
         (["env.layout=nowhere"], "unknown layout 'nowhere'; known layouts: "),
         (["train.total_env_steps=0"], "train.total_env_steps must be positive, got 0"),
         (["train.minibatch_size=5000", "train.train_batch_size=400"], "must not exceed"),
-        (["train.runner=fast"], "train.runner must be one of ['batched', 'rllib'], got 'fast'"),
+        (["train.runner=fast"], "Invalid value 'fast', expected one of [batched, rllib]"),
         (["resume=true", "run_dir=/nonexistent/run"], "progress.json does not exist"),
         (["partner.kind=fixed", "partner.policy=/nonexistent.pt"], "policy file '/nonexistent.pt' does not exist"),
     ],
@@ -161,8 +153,11 @@ def test_tiny_ppo_bc_run_keeps_its_frozen_bc_partner_unchanged(local_ray, tmp_pa
 
     bc_file, sp_file = shipped_path("bc", "cramped_room"), shipped_path("ppo_sp", "cramped_room")
     export = tmp_path / "ppo_bc.pt"
-    main(["train", "ppo_bc", *TINY, f"partner.policy={bc_file}", f"init_from={sp_file}", f"export_path={export}",
-          f"tracking.root={tmp_path / 'mlruns'}", f"run_dir={tmp_path / 'run'}", f"hydra.run.dir={tmp_path / 'h'}"])
+    # The stock runner's partner is an RLModule in the checkpoint; the batched runner's is the policy
+    # file itself, played inside its GameBatch, and never reaches the learner.
+    main(["train", "ppo_bc", *TINY, "train.runner=rllib", f"partner.policy={bc_file}", f"init_from={sp_file}",
+          f"export_path={export}", f"tracking.root={tmp_path / 'mlruns'}", f"run_dir={tmp_path / 'run'}",
+          f"hydra.run.dir={tmp_path / 'h'}"])
     modules = tmp_path / "run" / "checkpoint" / "learner_group" / "learner" / "rl_module"
     partner = RLModule.from_checkpoint(str(modules / "partner"))
     bc = load_policy(bc_file).net.state_dict()
