@@ -166,3 +166,113 @@ def belief_accuracy_png(curves: Mapping[str, np.ndarray], path: str | Path) -> P
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def pivot_cells(rows: Sequence[Mapping[str, object]], axes: Mapping[str, Sequence[object]], key: str,
+                fixed: Mapping[str, object] | None = None) -> np.ndarray:
+    """``rows[key]`` on the grid of ``axes``: an array of shape ``(len(values) for each axis)``, among
+    the rows whose values match ``fixed``; NaN where no row has the cell (a failed or missing job)."""
+    cells = np.full([len(values) for values in axes.values()], np.nan)
+    index = [{value: i for i, value in enumerate(values)} for values in axes.values()]
+    for row in rows:
+        if any(row.get(name) != value for name, value in (fixed or {}).items()):
+            continue
+        position = tuple(ix.get(row.get(name), -1) for ix, name in zip(index, axes, strict=True))
+        value = row.get(key)
+        if -1 not in position and isinstance(value, int | float):
+            cells[position] = value
+    return cells
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def sweep_figure_png(rows: Sequence[Mapping[str, object]], axes: Mapping[str, Sequence[object]], path: str | Path,
+                     title: str, value: str = "mean", error: str = "stderr",
+                     label: str = "sparse team return per episode") -> Path:
+    """A sweep's ``value`` (± ``error``) over its axes; ``rows`` are its jobs (one mapping each, with
+    every axis's value), ``axes`` the swept values in order. Axes with one value are left out.
+
+    Two numeric axes or more: a heatmap of the first two (rows x columns) per combination of the
+    others, on one colour scale. Otherwise the first axis (the first numeric one if any) along x, a
+    line for numbers or bars for categories, per combination of the others. A job without a value
+    is a blank cell, a gap in the line or a missing bar. ``label`` names ``value`` on the axis.
+    """
+    path = Path(path)
+    varying = {name: list(values) for name, values in axes.items() if len(values) > 1}
+    numeric = [name for name, values in varying.items() if all(_is_number(v) for v in values)]
+    drawn = numeric[:2] if len(numeric) >= 2 else [(numeric or list(varying))[0]] if varying else []
+    grid = {name: varying[name] for name in drawn}
+    facets = {name: values for name, values in varying.items() if name not in grid}
+    # One panel per combination of the other axes: the first of them down, the rest across.
+    panels = [dict(zip(facets, (values[i] for values, i in zip(facets.values(), index, strict=True)), strict=True))
+              for index in np.ndindex(*[len(values) for values in facets.values()])]
+    n_cols = len(panels) // len(next(iter(facets.values()))) if len(facets) >= 2 else min(len(panels), 4)
+    n_rows = -(-len(panels) // n_cols)
+    sizes = [len(values) for values in grid.values()]
+    panel_w, panel_h = (1.6 + 0.9 * sizes[1], 1.4 + 0.6 * sizes[0]) if len(grid) == 2 else (1.5 + 0.8 * sum(sizes), 3.2)
+    fig, axs = plt.subplots(n_rows, n_cols, figsize=(max(5.0, n_cols * panel_w), max(3.0, n_rows * panel_h + 0.6)),
+                            squeeze=False, sharey=len(grid) < 2, layout="constrained")
+    means = [pivot_cells(rows, grid, value, fixed) for fixed in panels]
+    finite = np.concatenate([m.ravel() for m in means])
+    finite = finite[np.isfinite(finite)]
+    scale = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)  # shared by the heatmaps
+    image = None
+    for n, (fixed, mean) in enumerate(zip(panels, means, strict=True)):
+        ax = axs[n // n_cols][n % n_cols]
+        ax.set_title(", ".join(f"{name}={v}" for name, v in fixed.items()), fontsize=8)
+        err = pivot_cells(rows, grid, error, fixed)
+        if len(grid) == 2:
+            image = _heatmap_panel(ax, mean, err, grid, scale)
+        else:
+            _curve_panel(ax, np.atleast_1d(mean), np.nan_to_num(np.atleast_1d(err)), grid, bool(set(grid) & set(numeric)))
+            ax.set_ylabel(label if n % n_cols == 0 else "", fontsize=8)
+    for n in range(len(panels), n_rows * n_cols):
+        axs[n // n_cols][n % n_cols].set_axis_off()
+    fig.suptitle("\n".join(textwrap.wrap(title, width=int(fig.get_figwidth() * 10))), fontsize=10)
+    if image is not None:
+        fig.colorbar(image, ax=axs.ravel().tolist(), shrink=0.8, label=label)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _heatmap_panel(ax: plt.Axes, mean: np.ndarray, err: np.ndarray, grid: Mapping[str, Sequence[object]],
+                   scale: tuple[float, float]) -> matplotlib.image.AxesImage:
+    """``mean`` (rows x columns of ``grid``'s two axes) with "mean ± err" in each cell; NaN is blank."""
+    low, high = scale
+    cmap = plt.get_cmap("viridis").with_extremes(bad="white")
+    image = ax.imshow(mean, cmap=cmap, vmin=low, vmax=max(high, low + 1), aspect="auto")
+    for (i, j), m in np.ndenumerate(mean):
+        text = "–" if np.isnan(m) else f"{m:.0f}" + ("" if np.isnan(err[i, j]) else f"\n±{err[i, j]:.0f}")
+        light = np.isnan(m) or (m - low) / max(high - low, 1e-9) > 0.6  # viridis is light at the top
+        ax.text(j, i, text, ha="center", va="center", fontsize=7, color="black" if light else "white")
+    (row_axis, row_values), (col_axis, col_values) = grid.items()
+    ax.set_yticks(range(len(row_values)), [str(v) for v in row_values])
+    ax.set_xticks(range(len(col_values)), [str(v) for v in col_values])
+    ax.set_ylabel(row_axis, fontsize=8)
+    ax.set_xlabel(col_axis, fontsize=8)
+    return image
+
+
+def _curve_panel(ax: plt.Axes, mean: np.ndarray, err: np.ndarray, grid: Mapping[str, Sequence[object]],
+                 numeric: bool) -> None:
+    """``mean`` ± ``err`` along ``grid``'s one axis (or a single bar without one): a line with error
+    bars for a numeric axis (log-spaced when its values span a factor of 8 or more), else bars."""
+    name, values = next(iter(grid.items()), ("", [""]))
+    if numeric:
+        xs = np.array(values, dtype=float)
+        ax.errorbar(xs, mean, yerr=err, marker="o", capsize=3)
+        if xs.min() > 0 and xs.max() / xs.min() >= 8:
+            ax.set_xscale("log")
+        ax.set_xticks(xs, [str(v) for v in values])
+        ax.minorticks_off()
+    else:
+        ax.bar(range(len(values)), mean, yerr=err, capsize=3, color="tab:blue")
+        for x, (m, e) in enumerate(zip(mean, err, strict=True)):
+            ax.text(x, 0 if np.isnan(m) else m + e, "–" if np.isnan(m) else f"{m:.0f}", ha="center", va="bottom",
+                    fontsize=7)
+        ax.set_xticks(range(len(values)), [textwrap.fill(str(v).replace(",", ", "), 16) for v in values], fontsize=7)
+    ax.set_xlabel(name, fontsize=8)
+    ax.grid(alpha=0.3)

@@ -25,6 +25,7 @@ import subprocess
 import time
 import urllib.request
 from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -363,6 +364,32 @@ def get_run(run_id: str) -> Any:
 def search_runs(experiment: str, filter_string: str = "", root: str | Path = DEFAULT_ROOT) -> list[Any]:
     exp = experiment_id(experiment, root)
     return list(MlflowClient().search_runs([exp], filter_string=filter_string, max_results=10_000))
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """A run as plain data, for code that reads runs without touching MLflow's classes."""
+
+    run_id: str
+    status: str  # RUNNING, FINISHED, FAILED or KILLED
+    start_s: float  # seconds since the epoch
+    end_s: float | None  # None while it runs
+    tags: dict[str, str]
+    params: dict[str, str]
+    metrics: dict[str, float]  # the last value of each metric
+
+
+def run_records(experiment: str, filter_string: str = "", root: str | Path = DEFAULT_ROOT) -> list[RunRecord]:
+    """The runs of ``experiment`` that match ``filter_string``, as :class:`RunRecord`."""
+    return [RunRecord(run_id=r.info.run_id, status=r.info.status, start_s=r.info.start_time / 1000,
+                      end_s=None if r.info.end_time is None else r.info.end_time / 1000, tags=dict(r.data.tags),
+                      params=dict(r.data.params), metrics=dict(r.data.metrics))
+            for r in search_runs(experiment, filter_string, root)]
+
+
+def child_runs(experiment: str, parent_run_id: str, root: str | Path = DEFAULT_ROOT) -> list[RunRecord]:
+    """The runs of ``experiment`` whose parent run is ``parent_run_id``."""
+    return run_records(experiment, f"tags.`mlflow.parentRunId` = '{parent_run_id}'", root)
 
 
 def _retry(call: Any, attempts: int = 8) -> Any:

@@ -15,6 +15,7 @@ hydra:
       experiment: ${tracking.experiment}
       root: ${tracking.root}
       name: smoke
+      results_dir: null  # the results table and figure; null: <hydra.sweep.dir>/results
 agent:
   kind: policy
 partner:

@@ -1,5 +1,6 @@
 """Sweeps: Hydra multirun jobs on the bnash Ray launcher, tracked as MLflow child runs, checked
-through a real `mlflow server`'s REST API; failing jobs and skip_finished."""
+through a real `mlflow server`'s REST API; failing jobs and skip_finished; the results table and
+figure each sweep writes at its end."""
 
 from __future__ import annotations
 
@@ -43,6 +44,13 @@ def _sweep(tmp_path: Path, *overrides: str, check: bool = True) -> subprocess.Co
     if check:
         assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     return out
+
+
+def _results(folder: Path) -> dict:
+    """The sweep's results.json, after checking that its other files are there and the figure is drawn."""
+    assert (folder / "sparse_return.png").stat().st_size > 10_000
+    assert (folder / "results.md").is_file() and (folder / "results.csv").is_file()
+    return json.loads((folder / "results.json").read_text())
 
 
 def _post(base: str, path: str, body: dict) -> dict:
@@ -106,13 +114,29 @@ def test_sweep_jobs_are_child_runs_with_params_and_metrics_on_the_server(tmp_pat
         assert "eval/sparse_return" in metrics and "eval/sparse_return_stderr" in metrics
         policies.add(params["config.agent.policy"])
     assert policies == {"random", "stay", "noop(random,0.5)"}
+    # The results: a row per job with its swept value, written under the sweep folder (smoke names
+    # no results_dir) and logged to the parent run.
+    results = _results(tmp_path / "multirun" / "results")
+    assert results["status"] == "FINISHED" and results["jobs"] == results["finished"] == 3
+    assert results["axes"] == {"agent.policy": ["random", "stay", "noop(random,0.5)"]} and results["wall_clock_s"] > 0
+    by_run = {r["info"]["run_id"]: r for r, _ in jobs}
+    for row in results["rows"]:
+        metrics = {m["key"]: m["value"] for m in by_run[row["run_id"]]["data"]["metrics"]}
+        assert row["mean"] == metrics["eval/sparse_return"] and row["episodes"] == 4  # 2 seeds x 2 episodes
+        assert {p["key"]: p["value"] for p in by_run[row["run_id"]]["data"]["params"]}["config.agent.policy"] == row[
+            "agent.policy"]
+    listed = _get(mlflow_server, f"/api/2.0/mlflow/artifacts/list?run_id={parent_id}&path=results")
+    sizes = {Path(f["path"]).name: int(f.get("file_size", 0)) for f in listed["files"]}
+    assert set(sizes) == {"sparse_return.png", "results.md", "results.csv", "results.json"}
+    assert sizes["sparse_return.png"] > 10_000
 
 
 def test_a_failing_job_is_marked_failed_and_the_others_finish(tmp_path: Path) -> None:
     root = tmp_path / "mlruns"
     out = _sweep(tmp_path, f"tracking.root={root}", "agent.policy=random",
                  "partner._target_=user_partner.AlwaysInteract,user_partner.Exploding",
-                 "+partner.params.bias=1.0", check=False)
+                 "+partner.params.bias=1.0", f"hydra.callbacks.mlflow_sweep.results_dir={tmp_path / 'results'}",
+                 check=False)
     assert out.returncode != 0 and "explodes at step 5" in out.stdout + out.stderr
     tracking.configure(root)
     jobs = [r for r in tracking.search_runs("bnash-sweeps", root=root) if r.data.tags.get("kind") == "evaluate"]
@@ -123,6 +147,15 @@ def test_a_failing_job_is_marked_failed_and_the_others_finish(tmp_path: Path) ->
     assert by_partner["user_partner.AlwaysInteract"] and set(by_partner["user_partner.AlwaysInteract"]) == {"FINISHED"}
     parents = [r for r in tracking.search_runs("bnash-sweeps", root=root) if r.data.tags.get("kind") == "sweep"]
     assert [r.info.status for r in parents] == ["FAILED"]  # the sweep as a whole failed; nothing left RUNNING
+    # Its results are still written, to the results_dir it names, the failed job a blank row.
+    results = _results(tmp_path / "results")
+    assert results["status"] == "FAILED" and (results["finished"], results["failed"]) == (1, 1)
+    rows = {row["partner._target_"]: row for row in results["rows"]}
+    assert rows["user_partner.Exploding"]["status"] == "FAILED" and rows["user_partner.Exploding"]["mean"] is None
+    assert rows["user_partner.AlwaysInteract"]["mean"] is not None
+    assert len(tracking.child_runs("bnash-sweeps", parents[0].info.run_id, root)) == 2
+    assert {Path(a.path).name for a in mlflow.MlflowClient().list_artifacts(parents[0].info.run_id, "results")} == {
+        "sparse_return.png", "results.md", "results.csv", "results.json"}
 
 
 def test_a_sweep_killed_partway_is_finished_under_the_same_parent_by_skip_finished(tmp_path: Path) -> None:
@@ -188,3 +221,6 @@ def test_a_sweep_killed_partway_is_finished_under_the_same_parent_by_skip_finish
     assert sorted(by_block["True"]) == sorted(["FINISHED", killed.info.status]), by_block
     done = next(r for r in first.values() if r.info.status == "FINISHED")
     assert client.get_run(done.info.run_id).info.end_time == done.info.end_time
+    # The re-run's table has both jobs, the skipped one as the run the first attempt finished.
+    rows = {row["partner.params.block"]: row for row in _results(tmp_path / "multirun" / "results")["rows"]}
+    assert rows[False]["run_id"] == done.info.run_id and rows[True]["status"] == "FINISHED"
