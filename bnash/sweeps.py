@@ -145,7 +145,8 @@ class MlflowSweepCallback(Callback):
         out_dir = Path(self.results_dir or "results")
         for path in write_results(rows, sweep_axes(self.jobs), summary, out_dir):
             tracking.log_artifact(run_id, path, RESULTS_ARTIFACT_DIR)
-        print(f"bnash sweep {self.sweep_name}: results in {out_dir}", file=sys.stderr)
+        print(f"bnash sweep {self.sweep_name}: results in {out_dir} (written in {time.time() - ended_s:.1f} s)",
+              file=sys.stderr)
 
 
 #: Overrides that do not change what a job computes, left out of its key.
@@ -312,9 +313,9 @@ def _markdown(rows: Sequence[Mapping[str, Any]], axes: Mapping[str, Sequence[Any
     lines = [f"# Sweep `{summary['sweep']}`: {RETURN_METRIC}", "",
              f"{summary['status']}: {summary['jobs']} jobs, {summary['finished']} finished, {summary['failed']} failed,"
              f" {summary['missing']} missing; episodes a job: {', '.join(map(str, episodes)) or '-'}.",
-             f"Wall clock {summary['wall_clock_s'] / 60:.1f} min ({summary['started']} to {summary['ended']}); the jobs'"
-             f" own times add up to {summary['job_seconds_total'] / 60:.1f} min. MLflow parent run"
-             f" `{summary['parent_run_id']}`. Written by `bnash.sweeps.MlflowSweepCallback`.", "",
+             f"Wall clock of this run of the sweep {summary['wall_clock_s'] / 60:.1f} min ({summary['started']} to"
+             f" {summary['ended']}); the jobs' own times add up to {summary['job_seconds_total'] / 60:.1f} min. MLflow"
+             f" parent run `{summary['parent_run_id']}`. Written by `bnash.sweeps.MlflowSweepCallback`.", "",
              f"![{RETURN_METRIC}]({FIGURE_FILE})", ""]
     diagnostics = [c for c in (rows[0] if rows else {}) if c.startswith(DIAGNOSTIC_PREFIX)]
     columns = [*axes, "status", "sparse return (mean ± SE)", "episodes", "job s", *diagnostics]

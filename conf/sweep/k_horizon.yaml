@@ -1,6 +1,10 @@
 # @package _global_
 # Sweep the game size k and the planning horizon H of the Bayes-Nash agent, with and without leaf
-# values, against both partners: 5 x 4 x 2 x 2 = 80 jobs.
+# values, against both partners: 5 x 4 x 2 x 2 = 80 jobs of 5 seeds x 4 episodes (20 episodes a job).
+# Size: about 40 min on 2 free cores. One 400-step episode costs about 0.08 H + 0.00014 k^2 H CPU
+# seconds, plus 0.032 k^2 with leaf values (the critic on the k x k end states): 0.5 s at k = 1,
+# H = 5 and 12.7 s at k = 16, H = 40 with the critic, the slowest job (about 4 min). Measured on
+# the shipped cramped_room models, one job at a time.
 #   bnash evaluate +sweep=k_horizon                       (local Ray, 2 CPUs)
 #   bnash evaluate +sweep=k_horizon hydra.launcher.address=HEAD:6379   (a Ray cluster)
 defaults:
@@ -20,6 +24,9 @@ hydra:
       experiment: ${tracking.experiment}
       root: ${tracking.root}
       name: k_horizon
+      results_dir: benchmarks/results/sweeps/k_horizon  # the table and figure (relative to where bnash runs)
+seeds: [0, 1, 2, 3, 4]  # episode seeds (each plays its training seed's models where shipped, else seed 0's)
+episodes_per_seed: 4  # per seed, half in each player position: sizes the sweep (see the top)
 parallel: false        # each job is one Ray task; its episodes run inside it
 gif: false
 tracking:

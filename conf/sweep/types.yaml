@@ -1,5 +1,7 @@
 # @package _global_
-# Sweep the type set: the paper's pairs, and larger sets with more noop rates.
+# Sweep the type set: the paper's pairs, and larger sets with more noop rates, against both
+# partners: 4 x 2 = 8 jobs of 5 seeds x 40 episodes (200 episodes a job). Size: about 20 min on
+# 2 free cores (about 1.3 CPU seconds per 400-step episode with 2 types, a little more with 4).
 defaults:
   - override /hydra/launcher: bnash_ray
 
@@ -15,6 +17,9 @@ hydra:
       experiment: ${tracking.experiment}
       root: ${tracking.root}
       name: types
+      results_dir: benchmarks/results/sweeps/types  # the table and figure (relative to where bnash runs)
+seeds: [0, 1, 2, 3, 4]  # episode seeds (each plays its training seed's models where shipped, else seed 0's)
+episodes_per_seed: 40  # per seed, half in each player position: sizes the sweep (see the top)
 parallel: false
 gif: false
 tracking:

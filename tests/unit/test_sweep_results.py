@@ -6,13 +6,19 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
 
 from bnash import sweeps
+from bnash.config import register_configs
 from bnash.plots import pivot_cells, sweep_figure_png
 from bnash.tracking import RunRecord
+
+CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 
 SWEEPER_PARAMS = {"agent.bayes_nash.k": "1,4", "agent.bayes_nash.horizon": "5,10", "partner.policy": "ppo_sp"}
 COMMAND_LINE = ["+sweep=k_horizon", "partner.policy=ppo_sp,h_proxy", "seeds=[0,1]"]
@@ -93,3 +99,16 @@ def test_the_files_show_blank_cells_and_the_figure_draws_every_shape(tmp_path: P
         kept = [r for r in rows if r["agent.bayes_nash.horizon"] == 5 and (axes or r["agent.bayes_nash.k"] == 1)]
         path = sweep_figure_png(kept[:len(kept) if axes else 1], axes, tmp_path / f"{len(axes)}.png", "t")
         assert path.stat().st_size > 5000
+
+
+@pytest.mark.parametrize("name", ["k_horizon", "hmm", "types", "ablations"])
+def test_each_shipped_sweep_states_its_size_and_writes_under_benchmarks(name: str) -> None:
+    register_configs()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("evaluate", overrides=[f"+sweep={name}"], return_hydra_config=True)
+    jobs = sweeps.sweep_jobs({str(k): str(v) for k, v in cfg.hydra.sweeper.params.items()}, [f"+sweep={name}"])
+    header = (CONF_DIR / "sweep" / f"{name}.yaml").read_text()
+    stated = re.search(r"= (\d+) jobs of (\d+) seeds x (\d+) episodes", header)
+    assert stated, f"conf/sweep/{name}.yaml does not state its size"
+    assert [int(g) for g in stated.groups()] == [len(jobs), len(cfg.seeds), cfg.episodes_per_seed]
+    assert cfg.hydra.callbacks.mlflow_sweep.results_dir == f"benchmarks/results/sweeps/{name}"
