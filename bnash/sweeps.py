@@ -200,6 +200,7 @@ class SweepJob:
 def sweep_jobs(sweeper_params: Mapping[str, str], task_overrides: Sequence[str]) -> list[SweepJob]:
     """The jobs of a sweep, in launch order, as Hydra's basic sweeper expands them: the swept
     params of the config (``hydra.sweeper.params``) and of the command line (which win)."""
+    # The basic sweeper's own expansion (a private module: hydra-core is pinned in pyproject.toml).
     from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
