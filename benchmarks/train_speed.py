@@ -49,7 +49,7 @@ from ray.rllib.env.multi_agent_env import MultiAgentEnv
 from bnash import plots
 from bnash.config import PPOSettings, PPOTrainConfig
 from bnash.env.layouts import load_layout
-from bnash.episodes import mean_and_stderr, play_episodes
+from bnash.episodes import mean_and_stderr, sparse_returns_in_both_seats
 from bnash.policies.base import NoopPartner
 from bnash.policies.registry import resolve_policy, shipped_path
 from bnash.train.module import BnashPPOModule
@@ -186,12 +186,12 @@ def profile(settings: PPOSettings, iterations: int) -> dict[str, float]:
 
 
 def learning_figures() -> dict[str, Any]:
-    """The shipped models with their training partners, 20 episodes each."""
+    """The shipped seed-0 models with their training partners, 20 episodes each, 10 in each seat."""
     layout = load_layout(LAYOUT)
     rng = np.random.default_rng(0)
     out: dict[str, Any] = {}
     sp = resolve_policy("ppo_sp", LAYOUT)
-    mean, stderr = mean_and_stderr(play_episodes(layout, sp, sp, 20, rng).sparse_return)
+    mean, stderr = mean_and_stderr(sparse_returns_in_both_seats(layout, sp, sp, 20, rng))
     out["ppo_sp_self_play"] = {"mean": mean, "stderr": stderr, "env_steps": sp.metadata.get("env_steps")}  # type: ignore[attr-defined]
     for p in (0.0, 0.25, 0.5, 0.75, 1.0):
         name = f"ppo_noop{p:g}"
@@ -199,7 +199,7 @@ def learning_figures() -> dict[str, Any]:
             continue
         learner = resolve_policy(name, LAYOUT)
         partner = NoopPartner(sp, p)
-        m, s = mean_and_stderr(play_episodes(layout, learner, partner, 20, rng).sparse_return)
+        m, s = mean_and_stderr(sparse_returns_in_both_seats(layout, learner, partner, 20, rng))
         out[name] = {"mean_with_training_partner": m, "stderr": s}
     return out
 

@@ -79,6 +79,19 @@ def play_episodes(
     return EpisodeBatch(sparse, shaped, actions, states, scores)
 
 
+def sparse_returns_in_both_seats(layout: Layout, policy: Policy, partner: Policy, num_episodes: int,
+                                  rng: np.random.Generator) -> np.ndarray:
+    """The sparse returns of ``num_episodes`` episodes of ``policy`` with ``partner``: the first half
+    (rounded up) with ``policy`` in seat 0, the rest in seat 1. Seats matter: in cramped_room a
+    partner that stays in seat 0 walls the other player off, so one seat can score and the other
+    not."""
+    first = (num_episodes + 1) // 2
+    returns = [play_episodes(layout, policy, partner, first, rng).sparse_return]
+    if num_episodes > first:
+        returns.append(play_episodes(layout, partner, policy, num_episodes - first, rng).sparse_return)
+    return np.concatenate(returns)
+
+
 def mean_and_stderr(values: np.ndarray) -> tuple[float, float]:
     """Mean and standard error of the mean (ddof = 1; 0 for a single value)."""
     values = np.asarray(values, dtype=np.float64)

@@ -14,7 +14,7 @@ import numpy as np
 from bnash import plots, tracking
 from bnash.config import PPOTrainConfig
 from bnash.env.layouts import load_layout
-from bnash.episodes import mean_and_stderr, play_episodes
+from bnash.episodes import mean_and_stderr, sparse_returns_in_both_seats
 from bnash.policies.artifact import EncodingSpec, TorchPolicy, load_policy, save_policy
 from bnash.policies.base import NoopPartner, Policy, StayPolicy
 from bnash.policies.nets import PolicyNet
@@ -62,11 +62,11 @@ def export_policy(algo: Any, cfg: PPOTrainConfig, path: Path, env_steps: int, na
 
 def evaluate_with_partner(cfg: PPOTrainConfig, policy: Policy) -> tuple[float, float]:
     """Mean ± standard error of the sparse return of ``policy`` with its training partner (itself in
-    self-play) over ``eval_episodes`` episodes, seeded by ``cfg.seed``."""
+    self-play) over ``eval_episodes`` episodes, half in each seat (it trained in both), seeded by
+    ``cfg.seed``."""
     partner = partner_policy(cfg) or policy
-    episodes = play_episodes(load_layout(cfg.env.layout), policy, partner, cfg.eval_episodes,
-                             np.random.default_rng(cfg.seed))
-    return mean_and_stderr(episodes.sparse_return)
+    return mean_and_stderr(sparse_returns_in_both_seats(load_layout(cfg.env.layout), policy, partner,
+                                                        cfg.eval_episodes, np.random.default_rng(cfg.seed)))
 
 
 def write_run_files(cfg: PPOTrainConfig, run_id: str, history: list[dict[str, float]]) -> None:
