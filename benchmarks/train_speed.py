@@ -180,7 +180,8 @@ def profile(settings: PPOSettings, iterations: int) -> dict[str, float]:
     sampling = _cumulative(stats, "rollout_ops.py", "synchronous_parallel_sample")
     parts["episodes_and_metrics"] = sampling - parts["env_stepping"] - parts["connectors"] - parts["module_forward"]
     parts["other"] = total - sampling - parts["learner_update"] - parts["weight_sync"]
-    shares = {k: round(v / total, 3) for k, v in parts.items()}
+    # A difference of two cumulative times can come out a hair below zero.
+    shares = {k: round(max(0.0, v) / total, 3) for k, v in parts.items()}
     shares["seconds_per_iteration"] = round(total / iterations, 3)
     return shares
 
