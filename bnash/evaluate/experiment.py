@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import ray
 
 from bnash import sweeps, tracking
 from bnash.bayes_nash.agent import BayesNashSettings
@@ -25,7 +24,7 @@ from bnash.bayes_nash.types import TypeSpec
 from bnash.config import EvaluateConfig, ExperimentConfig, PlayerConfig
 from bnash.env.layouts import load_layout
 from bnash.evaluate.harness import AgentSpec, MissingModelError, PairingResult, evaluate_pairing, model_seed_for
-from bnash.evaluate.parallel import ray_unit_runner
+from bnash.evaluate.parallel import ray_unit_runner, use_ray
 from bnash.evaluate.report import format_table, log_pairing, pairing_metrics, write_pairing_artifacts
 from bnash.plots import results_bar_chart
 from bnash.policies.base import Policy
@@ -120,9 +119,7 @@ def check_players(layout: str, players: list[AgentSpec], seeds: list[int], episo
 
 
 def _runner(parallel: bool) -> Callable[..., Any] | None:
-    if parallel and ray.is_initialized() and ray.cluster_resources().get("CPU", 1) > 1:
-        return ray_unit_runner()
-    return None
+    return ray_unit_runner() if use_ray(parallel) else None
 
 
 def run_pairing(agent: AgentSpec, partner: AgentSpec, layout: str, seeds: list[int], episodes_per_seed: int,
