@@ -1,5 +1,5 @@
 """Every figure bnash draws, in one module (matplotlib, Agg): training curves, the human models'
-confusion matrices, belief traces and the results bar charts.
+confusion matrices, belief traces, the results bar charts and the cross-play heatmap.
 
 Neutral ground: ``train/`` and ``evaluate/`` both import it, and it imports neither.
 """
@@ -162,6 +162,36 @@ def belief_accuracy_png(curves: Mapping[str, np.ndarray], path: str | Path) -> P
     ax.set_title("How soon and how often the HMM identifies a partner that is one of its types")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def crossplay_heatmap_png(mean: np.ndarray, stderr: np.ndarray, agents: Sequence[str], partners: Sequence[str],
+                          path: str | Path, title: str) -> Path:
+    """The cross-play matrix: ``mean[i, j]`` (``(A, P)``) is agent i's sparse team return with partner
+    j, written in its cell with ``stderr[i, j]``; a NaN cell (not run) is grey and marked."""
+    path = Path(path)
+    fig, ax = plt.subplots(figsize=(2.5 + 0.95 * len(partners), 1.8 + 0.55 * len(agents)))
+    cmap = plt.get_cmap("viridis").with_extremes(bad="0.85")
+    values = np.ma.masked_invalid(mean)
+    top = float(np.nanmax(mean)) if np.isfinite(mean).any() else 1.0
+    image = ax.imshow(values, cmap=cmap, vmin=0, vmax=max(top, 1.0), aspect="auto")
+    for i in range(mean.shape[0]):
+        for j in range(mean.shape[1]):
+            if np.isnan(mean[i, j]):
+                ax.text(j, i, "missing", ha="center", va="center", fontsize=7, color="0.4")
+                continue
+            dark = mean[i, j] < 0.6 * max(top, 1.0)  # viridis is dark at the low end
+            ax.text(j, i, f"{mean[i, j]:.0f}\n±{stderr[i, j]:.0f}", ha="center", va="center", fontsize=7,
+                    color="white" if dark else "black")
+    ax.set_xticks(range(len(partners)), list(partners), rotation=40, ha="right", fontsize=8)
+    ax.set_yticks(range(len(agents)), list(agents), fontsize=8)
+    ax.set_xlabel("partner")
+    ax.set_ylabel("agent")
+    ax.set_title("\n".join(textwrap.wrap(title, width=int(fig.get_figwidth() * 9))), fontsize=10)
+    fig.colorbar(image, ax=ax, label="sparse team return per episode")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
