@@ -18,6 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from bnash.config import (
     BCTrainConfig,
+    CrossplayConfig,
     DataFetchConfig,
     DataReplayConfig,
     EvaluateConfig,
@@ -211,26 +212,33 @@ def _player(node: object) -> PlayerConfig:
 
 @hydra.main(config_path=CONF_DIR, config_name="experiment", version_base="1.3")
 def experiment(cfg: DictConfig) -> None:
-    from bnash import tracking
     from bnash.evaluate.experiment import experiment_command, experiment_specs
-    from bnash.train.ray_session import check_ray_config, ray_session
 
     conf = _to_object(cfg)
     assert isinstance(conf, ExperimentConfig)
     # OmegaConf leaves the players inside dict-of-list nodes untyped: type them against the schema.
     conf.conditions = {c: [_player(a) for a in agents] for c, agents in conf.conditions.items()}
     conf.partners = {n: _player(p) for n, p in conf.partners.items()}
+    results = _checked_run("experiment", conf, lambda: experiment_specs(conf),
+                           lambda specs: experiment_command(conf, specs=specs))
+    print(json.dumps(_flat_results(results)))
 
-    def check() -> Any:
+
+def _checked_run(command: str, conf: Any, plan: Callable[[], T], run: Callable[[T], Any]) -> Any:
+    """The shape of the commands that evaluate many pairings: the env, Ray and tracking settings and
+    ``plan()`` checked before any work, then ``run(plan)``, in a Ray session with ``conf.parallel``."""
+    from bnash import tracking
+    from bnash.train.ray_session import check_ray_config, ray_session
+
+    def check() -> T:
         conf.env.check()
         check_ray_config(conf.ray)
         tracking.check_root(conf.tracking.root)
-        return experiment_specs(conf)
+        return plan()
 
-    specs = _fail_fast("experiment", check)
+    planned = _fail_fast(command, check)
     with ray_session(conf.ray) if conf.parallel else contextlib.nullcontext():
-        results = experiment_command(conf, specs=specs)
-    print(json.dumps(_flat_results(results)))
+        return run(planned)
 
 
 def _flat_results(results: dict) -> dict:
@@ -245,6 +253,18 @@ def _flat_results(results: dict) -> dict:
     }
     line["model_seeds"] = entries[0]["model_seeds"] if entries else []
     return line
+
+
+@hydra.main(config_path=CONF_DIR, config_name="crossplay", version_base="1.3")
+def crossplay(cfg: DictConfig) -> None:
+    from bnash.evaluate.crossplay import crossplay_command, plan_crossplay
+
+    conf = _to_object(cfg)
+    assert isinstance(conf, CrossplayConfig)
+    conf.agents = [_player(a) for a in conf.agents]
+    conf.extra_partners = [_player(p) for p in conf.extra_partners]
+    print(json.dumps(_checked_run("crossplay", conf, lambda: plan_crossplay(conf),
+                                  lambda plan: crossplay_command(conf, plan))))
 
 
 @hydra.main(config_path=CONF_DIR, config_name="play", version_base="1.3")
@@ -288,6 +308,7 @@ COMMANDS: dict[tuple[str, ...], tuple[Callable[[], None], str]] = {
     ("train", "partners"): (train_partners, "train PPO_SP, then the PPO_noop^p population with it"),
     ("evaluate",): (evaluate, "evaluate an agent with a partner over seeds and both positions"),
     ("experiment",): (experiment, "run the paper's experiments on the shipped models (the main job)"),
+    ("crossplay",): (crossplay, "every agent with every partner, both seats over seeds: a heatmap and tables"),
     ("pipeline",): (pipeline, "data, every training run, then both experiments, for one or more seeds"),
     ("train", "ppo_bc"): (train_ppo_bc, "train PPO_BC: PPO with a frozen BC partner"),
     ("train", "bc"): (train_bc, "behaviour-clone the human trials: BC (train split) and H_proxy (test split)"),

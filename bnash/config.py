@@ -249,6 +249,30 @@ class ExperimentConfig:
 
 
 @dataclass
+class CrossplayConfig:
+    """``bnash crossplay``: every agent with every partner, in both seats over seeds.
+
+    The rows are ``agents``; the columns are the same agents, then ``extra_partners``. Each cell is
+    one pairing (one Ray task with ``parallel``); a cell whose models are missing is left blank.
+    """
+
+    name: str = "crossplay"  # MLflow run-name prefix
+    env: EnvConfig = field(default_factory=EnvConfig)
+    agents: list[PlayerConfig] = field(default_factory=list)  # the rows, and the first columns
+    extra_partners: list[PlayerConfig] = field(default_factory=list)  # more columns only (random, stay)
+    models_root: str | None = None  # where shipped names resolve (<root>/<layout>/<name>_s<seed>.pt); None: bnash/models
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])  # episode seed s plays training seed s's models
+    episodes_per_seed: int = 4  # per cell and seed, split evenly over the two seats
+    fallback_model_seed: int | None = None  # play this model seed where seed s has no models; None: the cell is blank
+    parallel: bool = True  # one Ray task per cell when Ray has more than one CPU
+    cpus_per_cell: float = 1.0  # Ray CPUs reserved by each cell's task
+    output_dir: str | None = None  # the heatmap and the tables; None: outputs/crossplay/<layout>
+    overwrite: bool = False  # replace the files of an earlier crossplay in output_dir
+    tracking: TrackingConfig = field(default_factory=lambda: TrackingConfig(experiment="bnash-crossplay"))
+    ray: RayConfig = field(default_factory=RayConfig)
+
+
+@dataclass
 class PipelineConfig:
     """``bnash pipeline``: data, every training run, then both experiments, for one or more seeds.
 
@@ -283,6 +307,7 @@ def register_configs() -> None:
     cs.store(name="evaluate_schema", node=EvaluateConfig)
     cs.store(name="experiment_schema", node=ExperimentConfig)
     cs.store(name="pipeline_schema", node=PipelineConfig)
+    cs.store(name="crossplay_schema", node=CrossplayConfig)
     cs.store(name="train_bc_schema", node=BCTrainConfig)
     cs.store(name="play_schema", node=PlayConfig)
 
