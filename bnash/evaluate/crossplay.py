@@ -7,10 +7,11 @@ seeds. With ``parallel`` each cell is one Ray task (:func:`bnash.evaluate.parall
 so the cells spread over a cluster as a sweep's jobs do; a cell's result does not depend on where
 it ran.
 
-A player whose models are missing for some episode seed (after ``fallback_model_seed``, whose own
-files must exist too) is named with the harness's :class:`MissingModelError` message, the one
-``bnash experiment`` stops with; its cells are blank (NaN) in the heatmap and the tables, and the
-other cells run.
+Players are :class:`bnash.players.Player` (built by :func:`bnash.players.build_player`, as in
+``bnash experiment``). A player whose models are missing for some episode seed (after
+``fallback_model_seed``, whose own files must exist too) is named with the harness's
+:class:`MissingModelError` message, the one ``bnash experiment`` stops with; its cells are blank
+(NaN) in the heatmap and the tables, and the other cells run.
 
 Files in the output folder, also the artifacts of one MLflow run whose params are every setting:
 ``crossplay.png`` (the heatmap), ``crossplay.md`` (the matrix, and by seat), ``crossplay.csv`` (one
@@ -33,19 +34,13 @@ import numpy as np
 from tqdm import tqdm
 
 from bnash import tracking
-from bnash.config import CrossplayConfig, PlayerConfig
+from bnash.config import CrossplayConfig
 from bnash.env.layouts import load_layout
-from bnash.evaluate.experiment import EvaluationConfigError, agent_params, check_players, player_spec
-from bnash.evaluate.harness import (
-    POSITIONS,
-    AgentSpec,
-    MissingModelError,
-    PairingResult,
-    model_seed_for,
-    shipped_names,
-)
+from bnash.evaluate.experiment import EvaluationConfigError, check_players
+from bnash.evaluate.harness import POSITIONS, MissingModelError, PairingResult, model_seed_for
 from bnash.evaluate.parallel import ray_pairings, timed_pairing, use_ray
 from bnash.evaluate.report import format_table
+from bnash.players import Player, check_player, player_params, shipped_names
 from bnash.plots import crossplay_heatmap_png
 
 OUTPUT_FILES = ("crossplay.png", "crossplay.md", "crossplay.csv", "crossplay.json")
@@ -53,24 +48,19 @@ DEFAULT_OUTPUT_ROOT = Path("outputs/crossplay")  # output_dir=None: <this>/<layo
 _METRIC_UNSAFE = re.compile(r"[^\w\-. /:]")  # characters MLflow refuses in a metric name
 
 
-def crossplay_player(cfg: PlayerConfig, models_root: str | None, fallback_model_seed: int | None) -> AgentSpec:
-    """The one place crossplay turns a player's config into a harness :class:`AgentSpec`."""
-    return player_spec(cfg, models_root, fallback_model_seed)
-
-
-def missing_models(spec: AgentSpec, layout: str, seeds: Sequence[int]) -> str | None:
+def missing_models(player: Player, layout: str, seeds: Sequence[int]) -> str | None:
     """The harness's :class:`MissingModelError` message for the first episode seed whose models
     are missing (the fallback seed's files included); None when every seed can play."""
-    strict = dataclasses.replace(spec, fallback_model_seed=None)
+    strict = dataclasses.replace(player, fallback_model_seed=None)
     try:
         for seed in seeds:
-            model_seed_for(strict, layout, model_seed_for(spec, layout, seed))
+            model_seed_for(strict, layout, model_seed_for(player, layout, seed))
     except MissingModelError as err:
         return str(err)
     return None
 
 
-Cell = tuple[AgentSpec, AgentSpec]  # (agent, partner)
+Cell = tuple[Player, Player]  # (agent, partner)
 
 
 @dataclass
@@ -86,8 +76,8 @@ class CrossplayPlan:
     """
 
     layout: str
-    agents: list[AgentSpec]
-    partners: list[AgentSpec]
+    agents: list[Player]
+    partners: list[Player]
     missing: dict[str, str]
     output_dir: Path
 
@@ -96,7 +86,7 @@ class CrossplayPlan:
         slowest cells start first, so the last to finish are short."""
         cells = [(a, p) for a in self.agents for p in self.partners
                  if a.name not in self.missing and p.name not in self.missing]
-        return sorted(cells, key=lambda cell: -sum(s.bayes_nash is not None for s in cell))
+        return sorted(cells, key=lambda cell: -sum(p.is_bayes_nash for p in cell))
 
 
 def output_dir(cfg: CrossplayConfig, layout: str) -> Path:
@@ -116,9 +106,9 @@ def plan_crossplay(cfg: CrossplayConfig) -> CrossplayPlan:
         raise EvaluationConfigError("agents is empty: give at least one player, e.g. agents=[{name:PPO_SP,policy:ppo_sp}]")
     if cfg.cpus_per_cell <= 0:
         raise EvaluationConfigError(f"cpus_per_cell must be a positive number of Ray CPUs, got {cfg.cpus_per_cell}")
-    agents = [crossplay_player(p, cfg.models_root, cfg.fallback_model_seed) for p in cfg.agents]
-    players = agents + [crossplay_player(p, cfg.models_root, cfg.fallback_model_seed) for p in cfg.extra_partners]
-    names = [s.name for s in players]
+    agents = [Player(p, cfg.models_root, cfg.fallback_model_seed) for p in cfg.agents]
+    players = agents + [Player(p, cfg.models_root, cfg.fallback_model_seed) for p in cfg.extra_partners]
+    names = [p.name for p in players]
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
         raise EvaluationConfigError(f"player names must differ, {twice} stand twice in agents and extra_partners:"
@@ -126,11 +116,10 @@ def plan_crossplay(cfg: CrossplayConfig) -> CrossplayPlan:
     slashed = [n for n in names if "/" in n]
     if slashed:
         raise EvaluationConfigError(f"player names may not hold '/' (it joins agent/partner in the results): {slashed}")
-    for spec in players:
-        if spec.bayes_nash is not None:
-            spec.bayes_nash.check()  # bad numbers are named even for a player whose models are missing
-    missing = {s.name: m for s in players if (m := missing_models(s, layout, cfg.seeds)) is not None}
-    check_players(layout, [s for s in players if s.name not in missing], cfg.seeds, cfg.episodes_per_seed)
+    for player in players:
+        check_player(player.config)  # a bad kind, class or number, even for a player whose models are missing
+    missing = {p.name: m for p in players if (m := missing_models(p, layout, cfg.seeds)) is not None}
+    check_players(layout, [p for p in players if p.name not in missing], cfg.seeds, cfg.episodes_per_seed)
     out = output_dir(cfg, layout)
     earlier = [f for f in OUTPUT_FILES if (out / f).exists()]
     if earlier and not cfg.overwrite:
@@ -161,8 +150,9 @@ def crossplay_params(cfg: CrossplayConfig, plan: CrossplayPlan) -> dict[str, Any
     ``agents.9.bayes_nash.k``, ``env.layout``, ``seeds``, ...)."""
     settings = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("agents", "extra_partners")}
     settings["output_dir"] = str(plan.output_dir)
-    settings["agents"] = {str(i): agent_params(s) for i, s in enumerate(plan.agents)}
-    settings["extra_partners"] = {str(i): agent_params(s) for i, s in enumerate(plan.partners[len(plan.agents):])}
+    settings["agents"] = {str(i): player_params(p.config) for i, p in enumerate(plan.agents)}
+    settings["extra_partners"] = {str(i): player_params(p.config)
+                                  for i, p in enumerate(plan.partners[len(plan.agents):])}
     return settings
 
 
@@ -244,8 +234,8 @@ def crossplay_command(cfg: CrossplayConfig, plan: CrossplayPlan, log: Callable[[
         blank = sum(name in (a.name, p.name) for a in plan.agents for p in plan.partners)
         log(f"bnash crossplay: {why} (its {blank} cells stay blank)")
     seeds = list(cfg.seeds)
-    with_models = [s for s in plan.partners if s.name not in plan.missing and shipped_names(s)]  # not random, stay
-    played = {s.name: [model_seed_for(s, plan.layout, seed) for seed in seeds] for s in with_models}
+    with_models = [p for p in plan.partners if p.name not in plan.missing and shipped_names(p.config)]  # not random, stay
+    played = {p.name: [model_seed_for(p, plan.layout, seed) for seed in seeds] for p in with_models}
     fallback = {n: [s for s, m in zip(seeds, ms, strict=True) if m != s] for n, ms in played.items()}
     fallback = {n: s for n, s in fallback.items() if s}
     done: dict[tuple[str, str], dict[str, Any]] = {}

@@ -8,7 +8,8 @@ from collections.abc import Callable, Iterator, Sequence
 
 import ray
 
-from bnash.evaluate.harness import AgentSpec, PairingResult, UnitResult, evaluate_pairing, run_unit
+from bnash.evaluate.harness import PairingResult, UnitResult, evaluate_pairing, run_unit
+from bnash.players import Player
 
 
 def use_ray(parallel: bool) -> bool:
@@ -21,7 +22,7 @@ def ray_unit_runner(num_cpus_per_unit: float = 1.0) -> Callable[..., list[UnitRe
     the (seed, position) units over Ray. Ray must be initialised."""
     task = ray.remote(num_cpus=num_cpus_per_unit, max_retries=0)(run_unit)
 
-    def run_units(agent: AgentSpec, partner: AgentSpec, layout: str, todo: Sequence[tuple[int, str]],
+    def run_units(agent: Player, partner: Player, layout: str, todo: Sequence[tuple[int, str]],
                   episodes_per_unit: int, horizon_steps: int, keep_first_states: bool = False) -> list[UnitResult]:
         futures = [
             task.remote(agent, partner, layout, s, p, episodes_per_unit, horizon_steps,  # type: ignore[call-arg]
@@ -33,7 +34,7 @@ def ray_unit_runner(num_cpus_per_unit: float = 1.0) -> Callable[..., list[UnitRe
     return run_units
 
 
-def timed_pairing(agent: AgentSpec, partner: AgentSpec, layout: str, seeds: Sequence[int], episodes_per_unit: int,
+def timed_pairing(agent: Player, partner: Player, layout: str, seeds: Sequence[int], episodes_per_unit: int,
                   horizon_steps: int) -> tuple[PairingResult, float, float]:
     """:func:`~bnash.evaluate.harness.evaluate_pairing` (its units in turn), its wall-clock seconds
     and the CPU seconds of this process (the cost on a free core, whatever else shares the machine)."""
@@ -42,7 +43,7 @@ def timed_pairing(agent: AgentSpec, partner: AgentSpec, layout: str, seeds: Sequ
     return result, time.perf_counter() - start, time.process_time() - cpu
 
 
-def ray_pairings(pairings: Sequence[tuple[AgentSpec, AgentSpec]], layout: str, seeds: Sequence[int],
+def ray_pairings(pairings: Sequence[tuple[Player, Player]], layout: str, seeds: Sequence[int],
                  episodes_per_unit: int, horizon_steps: int,
                  num_cpus_per_pairing: float = 1.0) -> Iterator[tuple[int, tuple[PairingResult, float, float]]]:
     """Every pairing's :func:`timed_pairing` as one Ray task (its units in turn inside it), all

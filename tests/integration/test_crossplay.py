@@ -15,8 +15,9 @@ import ray
 from bnash import tracking
 from bnash.cli import CONF_DIR, main
 from bnash.config import CrossplayConfig, PlayerConfig
-from bnash.evaluate.crossplay import OUTPUT_FILES, crossplay_player, missing_models
+from bnash.evaluate.crossplay import OUTPUT_FILES, missing_models
 from bnash.evaluate.harness import evaluate_pairing
+from bnash.players import Player
 from bnash.policies.registry import shipped_path
 
 pytestmark = pytest.mark.slow
@@ -63,7 +64,7 @@ def test_a_tiny_crossplay_on_ray_matches_direct_pairings(tmp_path: Path, capsys)
                "BN": PlayerConfig(name="BN", kind="bayes_nash", types=["ppo_sp", "ppo_noop0.75"])}
     players["BN"].bayes_nash.k, players["BN"].bayes_nash.horizon = 2, 4
     for a, p in [("BN", "BC"), ("BC", "PPO_SP"), ("PPO_SP", "BN")]:
-        direct = evaluate_pairing(crossplay_player(players[a], str(models), 0), crossplay_player(players[p], str(models), 0),
+        direct = evaluate_pairing(Player(players[a], str(models), 0), Player(players[p], str(models), 0),
                                   "cramped_room", [0, 1], 1, HORIZON)
         assert cells[a, p]["per_seed"] == {str(s): m for s, m in direct.per_seed_means().items()}
         assert cells[a, p]["mean"] == pytest.approx(direct.summary()[0])
@@ -105,7 +106,7 @@ def test_a_cell_whose_models_are_missing_stays_blank_and_the_others_run(tmp_path
     assert float(rows["PPO_SP", "stay"]["mean"]) >= 0
     assert json.loads((out / "crossplay.json").read_text())["mean"][1] == [None, None, None]
     # Without the fallback, episode seed 1 has no models at all: the harness's message for seed 1.
-    strict = crossplay_player(PlayerConfig(name="PPO_SP", policy="ppo_sp"), str(models), None)
+    strict = Player(PlayerConfig(name="PPO_SP", policy="ppo_sp"), str(models))
     assert "model seed 1 on cramped_room is missing" in str(missing_models(strict, "cramped_room", [0, 1]))
 
 
