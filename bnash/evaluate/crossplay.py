@@ -51,10 +51,9 @@ _METRIC_UNSAFE = re.compile(r"[^\w\-. /:]")  # characters MLflow refuses in a me
 def missing_models(player: Player, layout: str, seeds: Sequence[int]) -> str | None:
     """The harness's :class:`MissingModelError` message for the first episode seed whose models
     are missing (the fallback seed's files included); None when every seed can play."""
-    strict = dataclasses.replace(player, fallback_model_seed=None)
     try:
         for seed in seeds:
-            model_seed_for(strict, layout, model_seed_for(player, layout, seed))
+            model_seed_for(player, layout, seed)
     except MissingModelError as err:
         return str(err)
     return None

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -28,27 +29,42 @@ POSITIONS = ("agent_first", "agent_second")  # the agent in seat 0, or in seat 1
 
 
 class MissingModelError(ValueError):
-    """A model seed's files are not shipped and no fallback was asked for."""
+    """A model seed's files are not shipped, and no fallback seed was asked for or its files are missing too."""
+
+
+def _missing_files(player: Player, layout: str, model_seed: int) -> list[Path]:
+    """The files of ``player``'s shipped models of training seed ``model_seed`` that do not exist."""
+    needed = (shipped_path(n, layout, model_seed, player.models_root) for n in shipped_names(player.config))
+    return [p for p in needed if not p.is_file()]
 
 
 def model_seed_for(player: Player, layout: str, seed: int) -> int:
-    """The training seed of the models a unit with episode seed ``seed`` uses: ``seed`` itself.
+    """The training seed of the models a unit with episode seed ``seed`` uses: ``seed`` itself, or
+    ``player.fallback_model_seed`` where seed ``seed``'s models are missing.
 
     Raises:
-        MissingModelError: when a model of that seed is not shipped, naming the files and the
-            command that trains them; unless ``player.fallback_model_seed`` is set, which is used then.
+        MissingModelError: naming the missing files and the command that trains them, when seed
+            ``seed``'s models are missing and no fallback is set, or the fallback seed's are missing too.
     """
-    needed = (shipped_path(n, layout, seed, player.models_root) for n in shipped_names(player.config))
-    missing = [p for p in needed if not p.is_file()]
+    missing = _missing_files(player, layout, seed)
     if not missing:
         return seed
-    if player.fallback_model_seed is not None:
-        return player.fallback_model_seed
-    raise MissingModelError(
-        f"{player.name}: model seed {seed} on {layout} is missing {', '.join(str(p) for p in missing)}; train it with"
-        f" `bnash pipeline layout={layout} seeds=[{seed}]`, or set fallback_model_seed=<seed> to play that seed's"
-        " models for every episode seed (the results then say so)"
-    )
+    fallback = player.fallback_model_seed
+    if fallback is None:
+        raise MissingModelError(_missing_message(player, layout, seed, missing)
+                                + ", or set fallback_model_seed=<seed> to play that seed's models for every episode"
+                                  " seed (the results then say so)")
+    missing = _missing_files(player, layout, fallback)
+    if missing:
+        instead = f", played where episode seed {seed}'s models are missing" if fallback != seed else ""
+        raise MissingModelError(_missing_message(player, layout, fallback, missing)
+                                + f" (fallback_model_seed={fallback}{instead})")
+    return fallback
+
+
+def _missing_message(player: Player, layout: str, model_seed: int, missing: list[Path]) -> str:
+    return (f"{player.name}: model seed {model_seed} on {layout} is missing {', '.join(str(p) for p in missing)};"
+            f" train it with `bnash pipeline layout={layout} seeds=[{model_seed}]`")
 
 
 @dataclass(frozen=True)

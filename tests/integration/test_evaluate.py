@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -12,8 +13,9 @@ import pytest
 from bnash import tracking
 from bnash.cli import main
 from bnash.config import PlayerConfig
-from bnash.evaluate.harness import evaluate_pairing, run_unit
+from bnash.evaluate.harness import MissingModelError, evaluate_pairing, model_seed_for, run_unit
 from bnash.players import Player
+from bnash.policies.registry import shipped_path
 
 FAST = ["env.horizon_steps=30", "seeds=[0,1]", "episodes_per_seed=2", "parallel=false", "gif=false"]
 
@@ -58,6 +60,27 @@ def test_bad_evaluation_config_fails_before_any_episode(tmp_path: Path) -> None:
                   f"hydra.run.dir={tmp_path}", f"tracking.root={tmp_path / 'mlruns'}"])
         assert message in str(err.value), (overrides, str(err.value))
     assert not (tmp_path / "mlruns" / "mlflow.db").exists()  # nothing ran, nothing was logged
+
+
+def test_the_fallback_seed_plays_only_if_its_own_models_exist(tmp_path: Path) -> None:
+    folder = tmp_path / "cramped_room"
+    folder.mkdir()
+    shutil.copy(shipped_path("ppo_sp", "cramped_room", 1), folder)
+    player = Player(PlayerConfig(name="SP", policy="ppo_sp"), str(tmp_path), fallback_model_seed=0)
+    assert model_seed_for(player, "cramped_room", 1) == 1  # its own seed's models exist
+    with pytest.raises(MissingModelError) as err:
+        model_seed_for(player, "cramped_room", 2)
+    assert str(err.value) == (f"SP: model seed 0 on cramped_room is missing {folder / 'ppo_sp_s0.pt'}; train it with"
+                              " `bnash pipeline layout=cramped_room seeds=[0]` (fallback_model_seed=0, played where"
+                              " episode seed 2's models are missing)")
+    with pytest.raises(MissingModelError, match=r"seeds=\[0\]` \(fallback_model_seed=0\)$"):
+        model_seed_for(player, "cramped_room", 0)  # the fallback is the seed asked for
+    shutil.copy(shipped_path("ppo_sp", "cramped_room", 0), folder)
+    assert model_seed_for(player, "cramped_room", 2) == 0
+    strict = Player(player.config, str(tmp_path))
+    with pytest.raises(MissingModelError, match=r"model seed 2 on cramped_room is missing .*ppo_sp_s2.pt; train it"
+                                                r" with `bnash pipeline layout=cramped_room seeds=\[2\]`, or set"):
+        model_seed_for(strict, "cramped_room", 2)
 
 
 def test_results_do_not_depend_on_how_units_are_run() -> None:
