@@ -15,13 +15,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import ray
 
 from bnash import sweeps, tracking
 from bnash.config import EvaluateConfig, ExperimentConfig, PlayerConfig
 from bnash.env.layouts import load_layout
 from bnash.evaluate.harness import MissingModelError, PairingResult, evaluate_pairing, model_seed_for
-from bnash.evaluate.parallel import ray_unit_runner
+from bnash.evaluate.parallel import ray_unit_runner, use_ray
 from bnash.evaluate.report import format_table, log_pairing, pairing_metrics, write_pairing_artifacts
 from bnash.players import Player, check_player, is_bayes_nash, player_params
 from bnash.plots import results_bar_chart
@@ -75,9 +74,7 @@ def check_players(layout: str, players: list[Player], seeds: list[int], episodes
 
 
 def _runner(parallel: bool) -> Callable[..., Any] | None:
-    if parallel and ray.is_initialized() and ray.cluster_resources().get("CPU", 1) > 1:
-        return ray_unit_runner()
-    return None
+    return ray_unit_runner() if use_ray(parallel) else None
 
 
 def run_pairing(agent: Player, partner: Player, layout: str, seeds: list[int], episodes_per_seed: int,
