@@ -19,6 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from bnash.config import (
     BCTrainConfig,
+    CrossplayConfig,
     DataFetchConfig,
     DataReplayConfig,
     EvaluateConfig,
@@ -36,6 +37,7 @@ CONF_DIR = str(Path(__file__).resolve().parent.parent / "conf")
 register_configs()
 
 T = TypeVar("T")
+R = TypeVar("R")
 _HYDRA_FULL_ERROR = "HYDRA_FULL_ERROR"  # Hydra's switch: raise a failed composition instead of reporting it
 
 
@@ -175,7 +177,7 @@ def train_bc(cfg: DictConfig) -> None:
         print(f"{summary['model']}: {summary['policy_path']}")
 
 
-def _check_evaluation(conf: EvaluateConfig | ExperimentConfig) -> None:
+def _check_evaluation(conf: EvaluateConfig | ExperimentConfig | CrossplayConfig) -> None:
     """What every evaluation command checks first: the game, where Ray runs, where MLflow writes."""
     from bnash import tracking
     from bnash.runtime.ray_session import check_ray_config
@@ -212,19 +214,28 @@ def evaluate(cfg: DictConfig) -> None:
 @hydra.main(config_path=CONF_DIR, config_name="experiment", version_base="1.3")
 def experiment(cfg: DictConfig) -> None:
     from bnash.evaluate.experiment import experiment_command, experiment_specs
-    from bnash.runtime.ray_session import ray_session
 
     conf = _to_object(cfg)
     assert isinstance(conf, ExperimentConfig)
-
-    def check() -> Any:
-        _check_evaluation(conf)
-        return experiment_specs(conf)
-
-    specs = _fail_fast("experiment", check)
-    with ray_session(conf.ray) if conf.parallel else contextlib.nullcontext():
-        results = experiment_command(conf, specs=specs)
+    results = _checked_run("experiment", conf, lambda: experiment_specs(conf),
+                           lambda specs: experiment_command(conf, specs=specs))
     print(json.dumps(_flat_results(results)))
+
+
+def _checked_run(command: str, conf: ExperimentConfig | CrossplayConfig, plan: Callable[[], T],
+                 run: Callable[[T], R]) -> R:
+    """The commands that evaluate many pairings: :func:`_check_evaluation` and ``plan()`` before any
+    work (a bad value ends the command in one line), then ``run`` on the plan, in a Ray session with
+    ``conf.parallel``."""
+    from bnash.runtime.ray_session import ray_session
+
+    def check() -> T:
+        _check_evaluation(conf)
+        return plan()
+
+    planned = _fail_fast(command, check)
+    with ray_session(conf.ray) if conf.parallel else contextlib.nullcontext():
+        return run(planned)
 
 
 def _flat_results(results: dict) -> dict:
@@ -239,6 +250,16 @@ def _flat_results(results: dict) -> dict:
     }
     line["model_seeds"] = entries[0]["model_seeds"] if entries else []
     return line
+
+
+@hydra.main(config_path=CONF_DIR, config_name="crossplay", version_base="1.3")
+def crossplay(cfg: DictConfig) -> None:
+    from bnash.evaluate.crossplay import crossplay_command, plan_crossplay
+
+    conf = _to_object(cfg)
+    assert isinstance(conf, CrossplayConfig)
+    print(json.dumps(_checked_run("crossplay", conf, lambda: plan_crossplay(conf),
+                                  lambda plan: crossplay_command(conf, plan))))
 
 
 @hydra.main(config_path=CONF_DIR, config_name="play", version_base="1.3")
@@ -280,6 +301,7 @@ COMMANDS: dict[tuple[str, ...], tuple[Callable[[], None], str]] = {
     ("train", "partners"): (train_partners, "train PPO_SP, then the PPO_noop^p population with it"),
     ("evaluate",): (evaluate, "evaluate an agent with a partner over seeds and both positions"),
     ("experiment",): (experiment, "run the paper's experiments on the shipped models (the main job)"),
+    ("crossplay",): (crossplay, "every agent with every partner, both seats over seeds: a heatmap and tables"),
     ("pipeline",): (pipeline, "data, every training run, then both experiments, for one or more seeds"),
     ("train", "ppo_bc"): (train_ppo_bc, "train PPO_BC: PPO with a frozen BC partner"),
     ("train", "bc"): (train_bc, "behaviour-clone the human trials: BC (train split) and H_proxy (test split)"),

@@ -9,9 +9,9 @@ A :class:`~bnash.config.PlayerConfig` names one of three things, in the manner o
 - ``kind=policy``: a policy spec of :mod:`bnash.policies.registry` (a shipped name, a baseline,
   ``noop(<spec>,<p>)``, a policy file, an import path).
 
-Evaluation, the experiments, ``bnash play`` and the benchmarks all build their players here. A
-:class:`Player` is a config with where its shipped models are: what an evaluation unit builds, in
-this process or in a Ray worker. No Ray, MLflow or Hydra here.
+Evaluation, the experiments, cross-play, ``bnash play`` and the benchmarks all build their players
+here. A :class:`Player` is a config with where its shipped models are: what an evaluation unit
+builds, in this process or in a Ray worker. No Ray, MLflow or Hydra here.
 """
 
 from __future__ import annotations

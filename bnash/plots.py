@@ -1,5 +1,5 @@
 """Every figure bnash draws, in one module (matplotlib, Agg): training curves, the human models'
-confusion matrices, belief traces and the results bar charts.
+confusion matrices, belief traces, the results bar charts and the cross-play heatmap.
 
 Neutral ground: ``train/`` and ``evaluate/`` both import it, and it imports neither.
 """
@@ -150,6 +150,23 @@ def ppo_learning_curve_png(history: Sequence[Mapping[str, float]], path: str | P
     return path
 
 
+def learning_curves_png(runs: Mapping[str, Sequence[Mapping[str, float]]], path: str | Path, title: str) -> Path:
+    """The sparse return of several training runs against env steps, one line each (e.g. two trainers)."""
+    path = Path(path)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for label, history in runs.items():
+        ax.plot([h["env_steps"] for h in history], [h["train/sparse_return"] for h in history], label=label)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("sparse return per 400-step episode")
+    ax.set_title(title)
+    ax.legend(loc="lower right", fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def belief_accuracy_png(curves: Mapping[str, np.ndarray], path: str | Path) -> Path:
     """Per partner, the share of episodes whose belief has the true type on top after each step."""
     path = Path(path)
@@ -162,6 +179,146 @@ def belief_accuracy_png(curves: Mapping[str, np.ndarray], path: str | Path) -> P
     ax.set_title("How soon and how often the HMM identifies a partner that is one of its types")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def pivot_cells(rows: Sequence[Mapping[str, object]], axes: Mapping[str, Sequence[object]], key: str,
+                fixed: Mapping[str, object] | None = None) -> np.ndarray:
+    """``rows[key]`` on the grid of ``axes``: an array of shape ``(len(values) for each axis)``, among
+    the rows whose values match ``fixed``; NaN where no row has the cell (a failed or missing job)."""
+    cells = np.full([len(values) for values in axes.values()], np.nan)
+    index = [{value: i for i, value in enumerate(values)} for values in axes.values()]
+    for row in rows:
+        if any(row.get(name) != value for name, value in (fixed or {}).items()):
+            continue
+        position = tuple(ix.get(row.get(name), -1) for ix, name in zip(index, axes, strict=True))
+        value = row.get(key)
+        if -1 not in position and isinstance(value, int | float):
+            cells[position] = value
+    return cells
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def sweep_figure_png(rows: Sequence[Mapping[str, object]], axes: Mapping[str, Sequence[object]], path: str | Path,
+                     title: str, value: str = "mean", error: str = "stderr",
+                     label: str = "sparse team return per episode") -> Path:
+    """A sweep's ``value`` (± ``error``) over its axes; ``rows`` are its jobs (one mapping each, with
+    every axis's value), ``axes`` the swept values in order. Axes with one value are left out.
+
+    Two numeric axes or more: a heatmap of the first two (rows x columns) per combination of the
+    others, on one colour scale. Otherwise the first axis (the first numeric one if any) along x, a
+    line for numbers or bars for categories, per combination of the others. A job without a value
+    is a blank cell, a gap in the line or a missing bar. ``label`` names ``value`` on the axis.
+    """
+    path = Path(path)
+    varying = {name: list(values) for name, values in axes.items() if len(values) > 1}
+    numeric = [name for name, values in varying.items() if all(_is_number(v) for v in values)]
+    drawn = numeric[:2] if len(numeric) >= 2 else [(numeric or list(varying))[0]] if varying else []
+    grid = {name: varying[name] for name in drawn}
+    facets = {name: values for name, values in varying.items() if name not in grid}
+    # One panel per combination of the other axes: the first of them down, the rest across.
+    panels = [dict(zip(facets, (values[i] for values, i in zip(facets.values(), index, strict=True)), strict=True))
+              for index in np.ndindex(*[len(values) for values in facets.values()])]
+    n_cols = len(panels) // len(next(iter(facets.values()))) if len(facets) >= 2 else min(len(panels), 4)
+    n_rows = -(-len(panels) // n_cols)
+    sizes = [len(values) for values in grid.values()]
+    panel_w, panel_h = (1.6 + 0.9 * sizes[1], 1.4 + 0.6 * sizes[0]) if len(grid) == 2 else (1.5 + 0.8 * sum(sizes), 3.2)
+    fig, axs = plt.subplots(n_rows, n_cols, figsize=(max(5.0, n_cols * panel_w), max(3.0, n_rows * panel_h + 0.6)),
+                            squeeze=False, sharey=len(grid) < 2, layout="constrained")
+    means = [pivot_cells(rows, grid, value, fixed) for fixed in panels]
+    finite = np.concatenate([m.ravel() for m in means])
+    finite = finite[np.isfinite(finite)]
+    scale = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)  # shared by the heatmaps
+    image = None
+    for n, (fixed, mean) in enumerate(zip(panels, means, strict=True)):
+        ax = axs[n // n_cols][n % n_cols]
+        ax.set_title(", ".join(f"{name}={v}" for name, v in fixed.items()), fontsize=8)
+        err = pivot_cells(rows, grid, error, fixed)
+        if len(grid) == 2:
+            image = _heatmap_panel(ax, mean, err, grid, scale)
+        else:
+            _curve_panel(ax, np.atleast_1d(mean), np.nan_to_num(np.atleast_1d(err)), grid, bool(set(grid) & set(numeric)))
+            ax.set_ylabel(label if n % n_cols == 0 else "", fontsize=8)
+    for n in range(len(panels), n_rows * n_cols):
+        axs[n // n_cols][n % n_cols].set_axis_off()
+    fig.suptitle("\n".join(textwrap.wrap(title, width=int(fig.get_figwidth() * 10))), fontsize=10)
+    if image is not None:
+        fig.colorbar(image, ax=axs.ravel().tolist(), shrink=0.8, label=label)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _heatmap_panel(ax: plt.Axes, mean: np.ndarray, err: np.ndarray, grid: Mapping[str, Sequence[object]],
+                   scale: tuple[float, float]) -> matplotlib.image.AxesImage:
+    """``mean`` (rows x columns of ``grid``'s two axes) with "mean ± err" in each cell; NaN is blank."""
+    low, high = scale
+    cmap = plt.get_cmap("viridis").with_extremes(bad="white")
+    image = ax.imshow(mean, cmap=cmap, vmin=low, vmax=max(high, low + 1), aspect="auto")
+    for (i, j), m in np.ndenumerate(mean):
+        text = "–" if np.isnan(m) else f"{m:.0f}" + ("" if np.isnan(err[i, j]) else f"\n±{err[i, j]:.0f}")
+        light = np.isnan(m) or (m - low) / max(high - low, 1e-9) > 0.6  # viridis is light at the top
+        ax.text(j, i, text, ha="center", va="center", fontsize=7, color="black" if light else "white")
+    (row_axis, row_values), (col_axis, col_values) = grid.items()
+    ax.set_yticks(range(len(row_values)), [str(v) for v in row_values])
+    ax.set_xticks(range(len(col_values)), [str(v) for v in col_values])
+    ax.set_ylabel(row_axis, fontsize=8)
+    ax.set_xlabel(col_axis, fontsize=8)
+    return image
+
+
+def _curve_panel(ax: plt.Axes, mean: np.ndarray, err: np.ndarray, grid: Mapping[str, Sequence[object]],
+                 numeric: bool) -> None:
+    """``mean`` ± ``err`` along ``grid``'s one axis (or a single bar without one): a line with error
+    bars for a numeric axis (log-spaced when its values span a factor of 8 or more), else bars."""
+    name, values = next(iter(grid.items()), ("", [""]))
+    if numeric:
+        xs = np.array(values, dtype=float)
+        ax.errorbar(xs, mean, yerr=err, marker="o", capsize=3)
+        if xs.min() > 0 and xs.max() / xs.min() >= 8:
+            ax.set_xscale("log")
+        ax.set_xticks(xs, [str(v) for v in values])
+        ax.minorticks_off()
+    else:
+        ax.bar(range(len(values)), mean, yerr=err, capsize=3, color="tab:blue")
+        for x, (m, e) in enumerate(zip(mean, err, strict=True)):
+            ax.text(x, 0 if np.isnan(m) else m + e, "–" if np.isnan(m) else f"{m:.0f}", ha="center", va="bottom",
+                    fontsize=7)
+        ax.set_xticks(range(len(values)), [textwrap.fill(str(v).replace(",", ", "), 16) for v in values], fontsize=7)
+    ax.set_xlabel(name, fontsize=8)
+    ax.grid(alpha=0.3)
+
+
+def crossplay_heatmap_png(mean: np.ndarray, stderr: np.ndarray, agents: Sequence[str], partners: Sequence[str],
+                          path: str | Path, title: str) -> Path:
+    """The cross-play matrix: ``mean[i, j]`` (``(A, P)``) is agent i's sparse team return with partner
+    j, written in its cell with ``stderr[i, j]``; a NaN cell (not run) is grey and marked."""
+    path = Path(path)
+    fig, ax = plt.subplots(figsize=(2.5 + 0.95 * len(partners), 1.8 + 0.55 * len(agents)))
+    cmap = plt.get_cmap("viridis").with_extremes(bad="0.85")
+    values = np.ma.masked_invalid(mean)
+    top = float(np.nanmax(mean)) if np.isfinite(mean).any() else 1.0
+    image = ax.imshow(values, cmap=cmap, vmin=0, vmax=max(top, 1.0), aspect="auto")
+    for i in range(mean.shape[0]):
+        for j in range(mean.shape[1]):
+            if np.isnan(mean[i, j]):
+                ax.text(j, i, "missing", ha="center", va="center", fontsize=7, color="0.4")
+                continue
+            dark = mean[i, j] < 0.6 * max(top, 1.0)  # viridis is dark at the low end
+            ax.text(j, i, f"{mean[i, j]:.0f}\n±{stderr[i, j]:.0f}", ha="center", va="center", fontsize=7,
+                    color="white" if dark else "black")
+    ax.set_xticks(range(len(partners)), list(partners), rotation=40, ha="right", fontsize=8)
+    ax.set_yticks(range(len(agents)), list(agents), fontsize=8)
+    ax.set_xlabel("partner")
+    ax.set_ylabel("agent")
+    ax.set_title("\n".join(textwrap.wrap(title, width=int(fig.get_figwidth() * 9))), fontsize=10)
+    fig.colorbar(image, ax=ax, label="sparse team return per episode")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

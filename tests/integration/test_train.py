@@ -67,6 +67,14 @@ def test_one_iteration_of_train_sp_logs_a_run_and_exports_a_loadable_policy(loca
     assert (tmp_path / "run" / "learning_curve.png").stat().st_size > 1000
 
 
+def test_the_stock_rllib_runner_still_trains_and_a_checkpoint_keeps_its_runner(local_ray, tmp_path: Path) -> None:
+    common = [*TINY, f"tracking.root={tmp_path / 'mlruns'}", f"run_dir={tmp_path / 'run'}", f"hydra.run.dir={tmp_path / 'h'}"]
+    main(["train", "sp", *common, "train.runner=rllib", f"export_path={tmp_path / 'p.pt'}"])
+    assert load_policy(tmp_path / "p.pt").metadata["env_steps"] >= 400
+    with pytest.raises(SystemExit, match=r"was trained with train\.runner='rllib'"):
+        main(["train", "sp", *common, "resume=true", "train.runner=batched"])
+
+
 # Resume (after a SIGKILL, with checkpoint hashes, each step logged once): tests/integration/test_faults.py.
 
 
@@ -90,6 +98,7 @@ def test_population_trains_every_member_as_a_child_run(local_ray, tmp_path: Path
         (["env.layout=nowhere"], "unknown layout 'nowhere'; known layouts: "),
         (["train.total_env_steps=0"], "train.total_env_steps must be positive, got 0"),
         (["train.minibatch_size=5000", "train.train_batch_size=400"], "must not exceed"),
+        (["train.runner=fast"], "Invalid value 'fast', expected one of [batched, rllib]"),
         (["resume=true", "run_dir=/nonexistent/run"], "progress.json does not exist"),
         (["partner.kind=fixed", "partner.policy=/nonexistent.pt"], "policy file '/nonexistent.pt' does not exist"),
     ],
@@ -144,8 +153,11 @@ def test_tiny_ppo_bc_run_keeps_its_frozen_bc_partner_unchanged(local_ray, tmp_pa
 
     bc_file, sp_file = shipped_path("bc", "cramped_room"), shipped_path("ppo_sp", "cramped_room")
     export = tmp_path / "ppo_bc.pt"
-    main(["train", "ppo_bc", *TINY, f"partner.policy={bc_file}", f"init_from={sp_file}", f"export_path={export}",
-          f"tracking.root={tmp_path / 'mlruns'}", f"run_dir={tmp_path / 'run'}", f"hydra.run.dir={tmp_path / 'h'}"])
+    # The stock runner's partner is an RLModule in the checkpoint; the batched runner's is the policy
+    # file itself, played inside its GameBatch, and never reaches the learner.
+    main(["train", "ppo_bc", *TINY, "train.runner=rllib", f"partner.policy={bc_file}", f"init_from={sp_file}",
+          f"export_path={export}", f"tracking.root={tmp_path / 'mlruns'}", f"run_dir={tmp_path / 'run'}",
+          f"hydra.run.dir={tmp_path / 'h'}"])
     modules = tmp_path / "run" / "checkpoint" / "learner_group" / "learner" / "rl_module"
     partner = RLModule.from_checkpoint(str(modules / "partner"))
     bc = load_policy(bc_file).net.state_dict()

@@ -18,6 +18,7 @@ SCHEMAS = {
     "train_ppo_bc": config.PPOTrainConfig, "train_noop": config.PopulationConfig,
     "train_partners": config.TrainPartnersConfig, "train_bc": config.BCTrainConfig, "evaluate": config.EvaluateConfig,
     "experiment": config.ExperimentConfig, "pipeline": config.PipelineConfig, "play": config.PlayConfig,
+    "crossplay": config.CrossplayConfig,
 }
 
 
@@ -48,6 +49,15 @@ def test_the_experiments_players_are_typed_without_retyping() -> None:
     pipeline = _compose("pipeline", ["experiment.bayes_nash.k=2"])
     assert isinstance(pipeline, config.PipelineConfig) and pipeline.experiment.bayes_nash.k == 2
     assert all(isinstance(a, config.PlayerConfig) for c in pipeline.experiment.conditions.values() for a in c.agents)
+
+
+def test_the_crossplay_players_are_typed_without_retyping() -> None:
+    cross = _compose("crossplay", ["agents=[{name:A,policy:bc},{name:B,kind:bayes_nash,bayes_nash:{k:2}}]",
+                                   "extra_partners=[{name:stay,policy:stay}]"])
+    assert isinstance(cross, config.CrossplayConfig)
+    assert all(isinstance(p, config.PlayerConfig) for p in [*cross.agents, *cross.extra_partners])
+    assert [p.kind for p in cross.agents] == [config.PlayerKind.policy, config.PlayerKind.bayes_nash]
+    assert cross.agents[1].bayes_nash.k == 2 and cross.extra_partners[0].policy == "stay"
 
 
 @pytest.mark.parametrize("ablation", sorted(p.stem for p in (Path(CONF_DIR) / "ablation").glob("*.yaml")))

@@ -83,6 +83,13 @@ def check_resumable(cfg: PPOTrainConfig) -> None:
         saved = json.loads(progress.read_text())
     except json.JSONDecodeError as err:
         raise TrainingError(f"checkpoint progress file {progress} is corrupt: {err}") from err
+    # Progress files written before train.runner existed came from RLlib's stock runner.
+    if saved.get("runner", "rllib") != cfg.train.runner:
+        raise TrainingError(
+            f"checkpoint in {cfg.run_dir} was trained with train.runner={saved.get('runner', 'rllib')!r}, whose"
+            f" modules differ from train.runner={str(cfg.train.runner)!r}: resume with train.runner="
+            f"{saved.get('runner', 'rllib')}, or overwrite=true to start over"
+        )
     if saved.get("net_spec") != net_spec(cfg).to_dict() or saved.get("layout") != load_layout(cfg.env.layout).name:
         raise TrainingError(
             f"checkpoint in {cfg.run_dir} is incompatible: it was trained for layout {saved.get('layout')!r} with"
@@ -202,6 +209,7 @@ def write_checkpoint(algo: Any, cfg: PPOTrainConfig, progress: Progress) -> Prog
         "history": progress.history,
         "net_spec": net_spec(cfg).to_dict(),
         "layout": load_layout(cfg.env.layout).name,
+        "runner": str(cfg.train.runner),
         "checkpoint": {"sha256": digest, "files": hashes},
     }
     tmp = run_dir / f"{PROGRESS_FILE}.tmp"

@@ -10,7 +10,7 @@ from collections.abc import Collection
 from pathlib import Path
 
 from bnash import tracking
-from bnash.config import PPOTrainConfig
+from bnash.config import PPOTrainConfig, Runner
 from bnash.env.layouts import load_layout
 from bnash.env.observations import OBSERVATION_KINDS, check_observation
 from bnash.policies.artifact import PolicyArtifactError, load_policy
@@ -53,6 +53,8 @@ def check_config(cfg: PPOTrainConfig, pending: Collection[str] = ()) -> None:
         )
     if cfg.env.observation not in OBSERVATION_KINDS:
         raise TrainingError(f"env.observation must be one of {list(OBSERVATION_KINDS)}, got {cfg.env.observation!r}")
+    if cfg.train.runner not in list(Runner):
+        raise TrainingError(f"train.runner must be one of {[str(r) for r in Runner]}, got {cfg.train.runner!r}")
     if cfg.partner.kind not in ("self_play", "fixed"):
         raise TrainingError(f"partner.kind must be 'self_play' or 'fixed', got {cfg.partner.kind!r}")
     _check_share_schedule(cfg)

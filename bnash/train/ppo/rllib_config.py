@@ -1,8 +1,15 @@
 """Config -> RLlib: the chained PPO config, the modules of each seat, and the algorithm built from it.
 
-Self-play maps both agents to one shared module. With a partner, ``agent_0`` is the learner and
-``agent_1`` the frozen partner (an inference-only module, not in ``policies_to_train``); seats are
-shuffled per episode, so the learner plays both start positions.
+Two ways to sample (``train.runner``):
+
+- ``batched`` (the default): single-agent PPO on every learner seat. bnash's
+  :class:`~bnash.train.batched_runner.BatchedGamesRunner` steps all of a runner's games in one call
+  and plays the frozen partner inside its batch; the learner is RLlib's default module.
+- ``rllib``: RLlib's stock multi-agent runner, one env per game. Self-play maps both agents to one
+  shared module. With a partner, ``agent_0`` is the learner and ``agent_1`` the frozen partner (an
+  inference-only module, not in ``policies_to_train``).
+
+Either way seats are shuffled per episode, so the learner plays both start positions.
 """
 
 from __future__ import annotations
@@ -12,14 +19,16 @@ from typing import Any
 import numpy as np
 from ray.rllib.algorithms.ppo import PPOConfig
 from ray.rllib.callbacks.callbacks import RLlibCallback
+from ray.rllib.core import DEFAULT_MODULE_ID
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
-from bnash.config import PPOTrainConfig
+from bnash.config import PPOTrainConfig, Runner
 from bnash.env.layouts import load_layout
 from bnash.env.observations import check_observation, observation_shape
 from bnash.policies.artifact import load_policy
 from bnash.policies.nets import NetSpec
+from bnash.train.batched_runner import BATCHED_ENV, BatchedGamesRunner
 from bnash.train.module import BnashPPOModule, FrozenPartnerModule
 from bnash.train.multiagent_env import OvercookedMultiAgentEnv
 from bnash.train.ppo.errors import TrainingError
@@ -61,42 +70,9 @@ class SparseReturnCallback(RLlibCallback):
 def build_rllib_config(cfg: PPOTrainConfig, partner_path: str | None, init_from: str | None = None) -> PPOConfig:
     """The chained RLlib config for ``cfg``; ``partner_path`` None means self-play."""
     p = cfg.train
-    spec = net_spec(cfg)
-    learner_spec = RLModuleSpec(module_class=BnashPPOModule, model_config={"net_spec": spec.to_dict()})
-    env_config = {
-        "layout": cfg.env.layout,
-        "horizon_steps": cfg.env.horizon_steps,
-        "observation": cfg.env.observation,
-        "shaping_factor": 1.0,
-        "shuffle_positions": cfg.env.shuffle_positions,
-        "seed": cfg.seed,
-    }
-    if cfg.partner.kind != "self_play":
-        env_config["partner_observation"] = partner_observation(cfg)
-        if cfg.partner.share_schedule:
-            env_config["partner_share"] = partner_share(cfg, 0)
-    if cfg.partner.kind == "self_play":
-        modules = {SHARED: learner_spec}
-        mapping, to_train = _self_play_mapping, [SHARED]
-    else:
-        partner_spec = RLModuleSpec(
-            module_class=FrozenPartnerModule,
-            model_config={"policy_path": partner_path, "noop_prob": cfg.partner.noop_prob},
-        )
-        modules = {LEARNER: learner_spec, PARTNER: partner_spec}
-        mapping, to_train = _partner_mapping, [LEARNER]
     entropy_schedule = [[0, p.entropy_coeff_start], [max(1, p.entropy_anneal_env_steps), p.entropy_coeff_end]]
-    return (
+    config = (
         PPOConfig()
-        .environment(OvercookedMultiAgentEnv, env_config=env_config)
-        .env_runners(
-            num_env_runners=p.num_env_runners,
-            num_envs_per_env_runner=p.num_envs_per_env_runner,
-            num_cpus_per_env_runner=p.num_cpus_per_env_runner,  # type: ignore[arg-type]  # Ray takes fractions
-            rollout_fragment_length="auto",
-        )
-        .multi_agent(policies=set(modules), policy_mapping_fn=mapping, policies_to_train=to_train)  # type: ignore[arg-type]
-        .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs=modules))
         .training(
             lr=p.lr,
             gamma=p.gamma,
@@ -112,8 +88,77 @@ def build_rllib_config(cfg: PPOTrainConfig, partner_path: str | None, init_from:
             num_epochs=p.num_epochs,
         )
         .learners(num_learners=0)
-        .callbacks(SparseReturnCallback)
         .debugging(seed=cfg.seed)
+    )
+    if p.runner == Runner.batched:
+        return _batched_sampling(config, cfg, partner_path)
+    return _multi_agent_sampling(config, cfg, partner_path)
+
+
+def _env_config(cfg: PPOTrainConfig) -> dict[str, Any]:
+    env_config: dict[str, Any] = {
+        "layout": cfg.env.layout,
+        "horizon_steps": cfg.env.horizon_steps,
+        "observation": cfg.env.observation,
+        "shaping_factor": 1.0,
+        "shuffle_positions": cfg.env.shuffle_positions,
+        "seed": cfg.seed,
+    }
+    if cfg.partner.kind != "self_play":
+        env_config["partner_observation"] = partner_observation(cfg)
+        if cfg.partner.share_schedule:
+            env_config["partner_share"] = partner_share(cfg, 0)
+    return env_config
+
+
+def _learner_spec(cfg: PPOTrainConfig) -> RLModuleSpec:
+    return RLModuleSpec(module_class=BnashPPOModule, model_config={"net_spec": net_spec(cfg).to_dict()})
+
+
+def _batched_sampling(config: PPOConfig, cfg: PPOTrainConfig, partner_path: str | None) -> PPOConfig:
+    """Single-agent PPO on every learner seat; the partner plays inside the runner's :class:`GameBatch`."""
+    p = cfg.train
+    env_config = _env_config(cfg)
+    if cfg.partner.kind != "self_play":
+        env_config |= {"partner_policy": partner_path, "partner_noop_prob": cfg.partner.noop_prob}
+    return (
+        config.environment(env=BATCHED_ENV, env_config=env_config)
+        .env_runners(
+            env_runner_cls=BatchedGamesRunner,
+            num_env_runners=p.num_env_runners,
+            num_envs_per_env_runner=p.num_envs_per_env_runner,
+            num_cpus_per_env_runner=p.num_cpus_per_env_runner,  # type: ignore[arg-type]  # Ray takes fractions
+            rollout_fragment_length="auto",
+        )
+        .rl_module(rl_module_spec=_learner_spec(cfg))
+    )
+
+
+def _multi_agent_sampling(config: PPOConfig, cfg: PPOTrainConfig, partner_path: str | None) -> PPOConfig:
+    """RLlib's stock multi-agent runner on one :class:`OvercookedMultiAgentEnv` per game."""
+    p = cfg.train
+    learner_spec = _learner_spec(cfg)
+    if cfg.partner.kind == "self_play":
+        modules = {SHARED: learner_spec}
+        mapping, to_train = _self_play_mapping, [SHARED]
+    else:
+        partner_spec = RLModuleSpec(
+            module_class=FrozenPartnerModule,
+            model_config={"policy_path": partner_path, "noop_prob": cfg.partner.noop_prob},
+        )
+        modules = {LEARNER: learner_spec, PARTNER: partner_spec}
+        mapping, to_train = _partner_mapping, [LEARNER]
+    return (
+        config.environment(OvercookedMultiAgentEnv, env_config=_env_config(cfg))
+        .env_runners(
+            num_env_runners=p.num_env_runners,
+            num_envs_per_env_runner=p.num_envs_per_env_runner,
+            num_cpus_per_env_runner=p.num_cpus_per_env_runner,  # type: ignore[arg-type]  # Ray takes fractions
+            rollout_fragment_length="auto",
+        )
+        .multi_agent(policies=set(modules), policy_mapping_fn=mapping, policies_to_train=to_train)  # type: ignore[arg-type]
+        .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs=modules))
+        .callbacks(SparseReturnCallback)
     )
 
 
@@ -132,7 +177,10 @@ def partner_share(cfg: PPOTrainConfig, env_steps: int) -> float:
 
 
 def learner_module_id(cfg: PPOTrainConfig) -> str:
-    """The module that learns: the shared one in self-play, else the learner beside the partner."""
+    """The RLModule that learns: RLlib's default module with the batched runner (single-agent),
+    else the shared (self-play) or learner module of the multi-agent setup."""
+    if cfg.train.runner == Runner.batched:
+        return DEFAULT_MODULE_ID
     return SHARED if cfg.partner.kind == "self_play" else LEARNER
 
 
