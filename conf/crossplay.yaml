@@ -29,9 +29,9 @@ seeds: [0, 1, 2, 3, 4]
 # about 21 CPU s with one Bayes-Nash player (40 cells), 46 with two (4), 1 without (99): about
 # 1,100 CPU s in all, some 10 minutes on 2 free cores.
 episodes_per_seed: 4
-# Episode seed s plays the models of training seed s; where those are not shipped, seed 0's (and the
-# table says so). null leaves those cells blank instead, naming the missing files.
-fallback_model_seed: 0
+# Episode seed s plays the models of training seed s; where those are not shipped, the cell is blank,
+# naming the missing files. fallback_model_seed=0 plays seed 0's instead (and the table says so).
+fallback_model_seed: null
 
 hydra:
   run:

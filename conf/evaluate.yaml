@@ -13,9 +13,9 @@ agent:
   types: [ppo_sp, ppo_noop0.75]
 partner:
   policy: h_proxy
-# Episode seed s plays the models of training seed s; where those are not shipped, seed 0's (and the
-# run's params say so). null refuses instead, naming the missing files.
-fallback_model_seed: 0
+# Episode seed s plays the models of training seed s; where those are not shipped, the run refuses,
+# naming the missing files. fallback_model_seed=0 plays seed 0's instead (and the run's params say so).
+fallback_model_seed: null
 
 hydra:
   run:

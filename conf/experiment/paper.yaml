@@ -2,9 +2,9 @@
 # The paper's two experiments on the shipped cramped_room models.
 # Experiment 1: every agent is paired with PPO_SP. Experiment 2: with H_proxy (held-out human proxy).
 name: paper
-# Only training seed 0 is shipped so far for most models: every episode seed plays seed 0's models
-# and the results say so. Set null once bnash/models/cramped_room holds seeds 1-4 (bnash pipeline).
-fallback_model_seed: 0
+# Episode seed s plays training seed s's models (cramped_room ships seeds 0-4). On a layout with
+# fewer seeds, fallback_model_seed=0 plays seed 0's instead, and the results say so.
+fallback_model_seed: null
 partners:
   exp1_ppo_sp: {name: PPO_SP, policy: ppo_sp}
   exp2_h_proxy: {name: H_proxy, policy: h_proxy}

@@ -157,4 +157,4 @@ def test_the_default_crossplay_config_composes_typed() -> None:
     assert [p.name for p in cfg.extra_partners] == ["random", "stay"]
     bayes = {p.name: p.types for p in cfg.agents if p.kind == "bayes_nash"}
     assert bayes == {"Bayes-Nash": ["ppo_sp", "ppo_noop0.75"], "Bayes-Nash_human": ["ppo_bc", "ppo_noop0.75"]}
-    assert (cfg.env.layout, cfg.seeds, cfg.fallback_model_seed, cfg.parallel) == ("cramped_room", [0, 1, 2, 3, 4], 0, True)
+    assert (cfg.env.layout, cfg.seeds, cfg.fallback_model_seed, cfg.parallel) == ("cramped_room", [0, 1, 2, 3, 4], None, True)
