@@ -59,11 +59,12 @@ def test_pipeline_checks_every_stage_before_the_first(tmp_path: Path) -> None:
     [
         (["evaluate", "env.horizon_steps=0"], "bnash evaluate: env.horizon_steps must be a positive number of steps, got 0"),
         (["experiment", "env.horizon_steps=0"], "bnash experiment: env.horizon_steps must be a positive number"),
-        # The paper's fallback_model_seed=0, on a layout where seed 0's H_proxy is not shipped.
-        (["experiment", "env=asymmetric_advantages"], "bnash experiment: H_proxy: model seed 0 on asymmetric_advantages"
-         " is missing "),
-        (["experiment", "env=asymmetric_advantages"],
-         "h_proxy_s0.pt; train it with `bnash pipeline layout=asymmetric_advantages seeds=[0]` (fallback_model_seed=0)"),
+        # Missing models, with and without a fallback model seed: the files and the command that trains them.
+        (["experiment", "models_root=/nonexistent/models"], "bnash experiment: PPO_SP: model seed 0 on cramped_room is"
+         " missing /nonexistent/models/cramped_room/ppo_sp_s0.pt; train it with `bnash pipeline layout=cramped_room"
+         " seeds=[0]`, or set fallback_model_seed=<seed>"),
+        (["experiment", "models_root=/nonexistent/models", "fallback_model_seed=0"],
+         "ppo_sp_s0.pt; train it with `bnash pipeline layout=cramped_room seeds=[0]` (fallback_model_seed=0)"),
         (["train", "sp", "env.horizon_steps=-1"], "bnash train sp: env.horizon_steps must be a positive number"),
         (["train", "sp", "checkpoint_every_iterations=0"], "checkpoint_every_iterations must be at least 1"),
         (["data", "replay", "layouts=[nowhere]"], "bnash data replay: unknown layout 'nowhere'"),
