@@ -66,15 +66,18 @@ def stage_configs(cfg: PipelineConfig, seed: int) -> dict[str, Any]:
     )
     # A stage cut short continues from its checkpoints rather than starting over (and is refused
     # without overwrite=true if it cannot).
-    if not cfg.overwrite:
-        sp.resume, ppo_bc.resume = _resumable(sp), _resumable(ppo_bc)
-        noop.resume = all(_resumable(member_config(noop, p)) for p in noop.noop_probs)
     outputs = {
         "sp": [sp_path],
         "noop": [models / f"{member_name(p)}_s{seed}.pt" for p in noop.noop_probs],
         "bc": [models / f"{m}_s{seed}.pt" for m in bc.which],
         "ppo_bc": [models / f"ppo_bc_s{seed}.pt"],
     }
+    if not cfg.overwrite:
+        sp.resume, ppo_bc.resume = _resumable(sp), _resumable(ppo_bc)
+        noop.resume = all(_resumable(member_config(noop, p)) for p in noop.noop_probs)
+        # A human-model stage cut short between its two models trains only the one still missing.
+        bc = dataclasses.replace(bc, which=[m for m, f in zip(bc.which, outputs["bc"], strict=True) if not f.is_file()]
+                                 or bc.which)
     return {"sp": sp, "noop": noop, "bc": bc, "ppo_bc": ppo_bc, "outputs": outputs}
 
 
