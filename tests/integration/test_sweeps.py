@@ -182,7 +182,9 @@ def test_a_sweep_killed_partway_is_finished_under_the_same_parent_by_skip_finish
     driver = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 240
-        while sorted(r.info.status for r in evaluate_runs()) != ["FINISHED", "RUNNING"]:
+        # The second job holds (its partner waits on the file) once its run is open with its params.
+        while sorted((r.info.status, "config.partner.params.block" in r.data.params) for r in evaluate_runs()) \
+                != [("FINISHED", True), ("RUNNING", True)]:
             assert driver.poll() is None and time.monotonic() < deadline, "the sweep did not reach its second job"
             time.sleep(0.2)
         session = descendants(driver.pid)
