@@ -26,8 +26,6 @@ with STAY at ``partner_noop_prob`` (PPO_noop^p); with no file it always stays.
 
 from __future__ import annotations
 
-import math
-import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -42,7 +40,7 @@ from bnash.env.layouts import load_layout
 from bnash.env.observations import Observer
 from bnash.env.state import TIMESTEP, BatchState, start_state
 from bnash.policies.artifact import load_policy
-from bnash.train.multiagent_env import EnvSettings, parse_env_config
+from bnash.train.multiagent_env import EnvSettings, check_shaping_factor, check_share, parse_env_config
 
 PARTNER_KEYS = ("partner_policy", "partner_noop_prob")  # env_config keys of the frozen partner
 
@@ -68,14 +66,12 @@ def parse_batch_config(config: Mapping[str, Any]) -> GameBatchSettings:
     env = parse_env_config({k: v for k, v in config.items() if k not in PARTNER_KEYS})
     with_partner = any(k in config for k in PARTNER_KEYS)
     policy = config.get("partner_policy")
-    noop = config.get("partner_noop_prob", 0.0)
-    if not isinstance(noop, numbers.Real) or isinstance(noop, bool) or not 0.0 <= noop <= 1.0:
-        raise ValueError(f"env config 'partner_noop_prob' must be a number in [0, 1], got {noop!r}")
+    noop = check_share(config.get("partner_noop_prob", 0.0), "env config 'partner_noop_prob'")
     if with_partner and policy is None and noop < 1.0:
         raise ValueError("env config 'partner_policy' is required unless 'partner_noop_prob' is 1")
     if env.partner_share is not None and not with_partner:
         raise ValueError("env config 'partner_share' needs a partner ('partner_policy' or 'partner_noop_prob')")
-    return GameBatchSettings(env, with_partner, None if policy is None else str(policy), float(noop))
+    return GameBatchSettings(env, with_partner, None if policy is None else str(policy), noop)
 
 
 @dataclass
@@ -126,7 +122,7 @@ class GameBatch:
         low, high = self.observer.bounds
         self.single_observation_space = gym.spaces.Box(
             low, high, self.observer.shape, np.uint8 if self.observer.kind == "grid" else np.float32)
-        self.single_action_space = gym.spaces.Discrete(C.NUM_ACTIONS)
+        self.single_action_space: gym.spaces.Discrete = gym.spaces.Discrete(C.NUM_ACTIONS)
         # One entry per game, as a gymnasium VectorEnv has (RLlib's connectors read them).
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, num_games)
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, num_games)
@@ -202,17 +198,13 @@ class GameBatch:
 
     def set_shaping_factor(self, value: float) -> None:
         """Weight the seats' own shaped rewards by ``value`` (>= 0) from the next step on."""
-        if not isinstance(value, numbers.Real) or not math.isfinite(value) or value < 0:
-            raise ValueError(f"shaping factor must be a finite number >= 0, got {value!r}")
-        self.shaping_factor = float(value)
+        self.shaping_factor = check_shaping_factor(value, "shaping factor")
 
     def set_partner_share(self, value: float) -> None:
         """From the next reset on, a game has the partner (not the self-play twin) with probability ``value``."""
         if self.partner_share is None:
             raise ValueError("this batch has fixed players; set env config 'partner_share' to mix partners")
-        if not isinstance(value, numbers.Real) or not 0.0 <= value <= 1.0:
-            raise ValueError(f"partner share must be a number in [0, 1], got {value!r}")
-        self.partner_share = float(value)
+        self.partner_share = check_share(value, "partner share")
 
     def close(self) -> None:
         """Nothing to release; RLlib closes its envs."""

@@ -130,7 +130,7 @@ def parse_env_config(config: Mapping[str, Any]) -> EnvSettings:
                          f" got {partner_observation!r}")
     partner_share = config.get("partner_share")
     if partner_share is not None:
-        partner_share = _check_share(partner_share, "env config 'partner_share'")
+        partner_share = check_share(partner_share, "env config 'partner_share'")
     shuffle = config.get("shuffle_positions", True)
     if not isinstance(shuffle, bool | np.bool_):
         raise ValueError(f"env config 'shuffle_positions' must be True or False, got {shuffle!r}")
@@ -143,7 +143,7 @@ def parse_env_config(config: Mapping[str, Any]) -> EnvSettings:
         observation=str(observation),
         partner_observation=None if partner_observation is None else str(partner_observation),
         partner_share=partner_share,
-        shaping_factor=_check_shaping_factor(config.get("shaping_factor", 1.0), "env config 'shaping_factor'"),
+        shaping_factor=check_shaping_factor(config.get("shaping_factor", 1.0), "env config 'shaping_factor'"),
         shuffle_positions=bool(shuffle),
         seed=None if seed is None else int(seed),
     )
@@ -153,14 +153,16 @@ def _is_int(value: Any) -> bool:
     return isinstance(value, numbers.Integral) and not isinstance(value, bool | np.bool_)
 
 
-def _check_share(value: Any, what: str) -> float:
+def check_share(value: Any, what: str) -> float:
+    """``value`` as a float if it is a number in [0, 1], else ValueError naming ``what``."""
     is_number = isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
     if not is_number or not 0.0 <= value <= 1.0:
         raise ValueError(f"{what} must be a number in [0, 1], got {value!r}")
     return float(value)
 
 
-def _check_shaping_factor(value: Any, what: str) -> float:
+def check_shaping_factor(value: Any, what: str) -> float:
+    """``value`` as a float if it is a finite number >= 0, else ValueError naming ``what``."""
     is_number = isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
     if not is_number or not math.isfinite(value) or value < 0:
         raise ValueError(f"{what} must be a finite number >= 0, got {value!r}")
@@ -312,11 +314,11 @@ class OvercookedMultiAgentEnv(MultiAgentEnv):
         """From the next reset on, play ``agent_1`` (not the self-play twin) with probability ``value``."""
         if self.partner_share is None:
             raise ValueError("this env has fixed agents; set env config 'partner_share' to mix partners")
-        self.partner_share = _check_share(value, "partner share")
+        self.partner_share = check_share(value, "partner share")
 
     def set_shaping_factor(self, value: float) -> None:
         """Weight the agents' own shaped rewards by ``value`` (>= 0) from the next step on."""
-        self.shaping_factor = _check_shaping_factor(value, "shaping factor")
+        self.shaping_factor = check_shaping_factor(value, "shaping factor")
 
     @property
     def state(self) -> BatchState:
