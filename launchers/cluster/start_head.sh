@@ -21,6 +21,8 @@
 #   DASHBOARD_AGENT_GRPC_PORT (6383), DASHBOARD_AGENT_LISTEN_PORT (6384), METRICS_EXPORT_PORT (6385),
 #   MIN_WORKER_PORT..MAX_WORKER_PORT (10002..10199, one per worker process)
 set -euo pipefail
+# shellcheck source=node_ports.sh
+source "$(dirname "${BASH_SOURCE[0]}")/node_ports.sh"
 
 PORT="${PORT:-6379}"
 NUM_CPUS="${NUM_CPUS:-$(nproc)}"
@@ -28,12 +30,7 @@ HEAD_IP="${HEAD_IP:-$(hostname -I | awk '{print $1}')}"
 RAY="${RAY:-ray}"
 
 args=(start --head --port="$PORT" --num-cpus="$NUM_CPUS" --node-ip-address="$HEAD_IP" --disable-usage-stats
-      --node-manager-port="${NODE_MANAGER_PORT:-6380}" --object-manager-port="${OBJECT_MANAGER_PORT:-6381}"
-      --runtime-env-agent-port="${RUNTIME_ENV_AGENT_PORT:-6382}"
-      --dashboard-agent-grpc-port="${DASHBOARD_AGENT_GRPC_PORT:-6383}"
-      --dashboard-agent-listen-port="${DASHBOARD_AGENT_LISTEN_PORT:-6384}"
-      --metrics-export-port="${METRICS_EXPORT_PORT:-6385}"
-      --min-worker-port="${MIN_WORKER_PORT:-10002}" --max-worker-port="${MAX_WORKER_PORT:-10199}")
+      "${node_port_args[@]}")
 if [[ "${DASHBOARD:-0}" == 1 ]]; then
     args+=(--include-dashboard=true --dashboard-host=127.0.0.1)
 else

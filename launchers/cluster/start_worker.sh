@@ -14,6 +14,8 @@
 #   RUNTIME_ENV_AGENT_PORT (6382), DASHBOARD_AGENT_GRPC_PORT (6383), DASHBOARD_AGENT_LISTEN_PORT (6384),
 #   METRICS_EXPORT_PORT (6385), MIN_WORKER_PORT..MAX_WORKER_PORT (10002..10199)
 set -euo pipefail
+# shellcheck source=node_ports.sh
+source "$(dirname "${BASH_SOURCE[0]}")/node_ports.sh"
 
 if [[ $# -lt 1 ]]; then
     echo "usage: $0 HEAD_IP:PORT [extra ray start flags...]" >&2
@@ -25,12 +27,7 @@ NUM_CPUS="${NUM_CPUS:-$(nproc)}"
 RAY="${RAY:-ray}"
 
 args=(start --address="$HEAD_ADDRESS" --num-cpus="$NUM_CPUS" --disable-usage-stats
-      --node-manager-port="${NODE_MANAGER_PORT:-6380}" --object-manager-port="${OBJECT_MANAGER_PORT:-6381}"
-      --runtime-env-agent-port="${RUNTIME_ENV_AGENT_PORT:-6382}"
-      --dashboard-agent-grpc-port="${DASHBOARD_AGENT_GRPC_PORT:-6383}"
-      --dashboard-agent-listen-port="${DASHBOARD_AGENT_LISTEN_PORT:-6384}"
-      --metrics-export-port="${METRICS_EXPORT_PORT:-6385}"
-      --min-worker-port="${MIN_WORKER_PORT:-10002}" --max-worker-port="${MAX_WORKER_PORT:-10199}")
+      "${node_port_args[@]}")
 if [[ -n "${NODE_IP:-}" ]]; then
     args+=(--node-ip-address="$NODE_IP")
 fi
