@@ -23,6 +23,11 @@ from bnash.train.ppo import build_rllib_config
 LAYOUT = "cramped_room"
 
 
+def _row(batch: GameBatch, game: int, seat: int) -> int:
+    """The learner-seat index of ``seat`` in ``game``."""
+    return int(np.flatnonzero((batch.seat_game == game) & (batch.seat_index == seat))[0])
+
+
 def test_a_batch_of_self_play_games_equals_one_env_per_game() -> None:
     games, steps = 4, 60
     config = {"layout": LAYOUT, "horizon_steps": steps, "shuffle_positions": False, "shaping_factor": 0.5}
@@ -35,17 +40,15 @@ def test_a_batch_of_self_play_games_equals_one_env_per_game() -> None:
     for _ in range(steps):
         for g in range(games):
             for s in (0, 1):
-                row = np.flatnonzero((batch.seat_game == g) & (batch.seat_index == s))[0]
-                np.testing.assert_array_equal(obs[row], env_obs[g][f"agent_{s}"])
+                np.testing.assert_array_equal(obs[_row(batch, g, s)], env_obs[g][f"agent_{s}"])
         actions = rng.integers(0, C.NUM_ACTIONS, batch.num_seats)
         result = batch.step(actions)
         for g, env in enumerate(envs):
-            joint = {f"agent_{s}": int(actions[(batch.seat_game == g) & (batch.seat_index == s)][0]) for s in (0, 1)}
+            joint = {f"agent_{s}": int(actions[_row(batch, g, s)]) for s in (0, 1)}
             env_obs_g, rewards, _, truncated, infos = env.step(joint)
             env_obs[g] = env_obs_g
             for s in (0, 1):
-                row = np.flatnonzero((batch.seat_game == g) & (batch.seat_index == s))[0]
-                assert result.rewards[row] == pytest.approx(rewards[f"agent_{s}"])
+                assert result.rewards[_row(batch, g, s)] == pytest.approx(rewards[f"agent_{s}"])
             assert result.team_sparse[g] == infos["agent_0"]["sparse_reward"]
             assert result.episode_over == truncated["__all__"]
         obs = result.observations
