@@ -71,9 +71,10 @@ class _Chunk:
         return [
             SingleAgentEpisode(
                 id_=self.ids[s],
-                observations=self.obs[: n + 1, s].copy(),
-                actions=self.actions[:n, s].copy(),
-                rewards=self.rewards[:n, s].copy(),
+                # RLlib's hints say lists; its lookback buffers take arrays as they are (finalized).
+                observations=self.obs[: n + 1, s].copy(),  # type: ignore[arg-type]
+                actions=self.actions[:n, s].copy(),  # type: ignore[arg-type]
+                rewards=self.rewards[:n, s].copy(),  # type: ignore[arg-type]
                 extra_model_outputs={
                     Columns.ACTION_LOGP: self.logp[:n, s].copy(),
                     Columns.ACTION_DIST_INPUTS: self.dist_inputs[:n, s].copy(),
@@ -168,6 +169,7 @@ class BatchedGamesRunner(SingleAgentEnvRunner):
         if random_actions:
             logits = np.zeros((seats, C.NUM_ACTIONS), dtype=np.float32)
         else:
+            assert self.module is not None  # make_module built it
             with torch.no_grad():
                 batch = {Columns.OBS: torch.from_numpy(np.ascontiguousarray(obs))}
                 out = self.module.forward_exploration(batch) if explore else self.module.forward_inference(batch)

@@ -60,7 +60,7 @@ def test_the_loop_sets_the_anneal_before_each_iteration_and_yields_its_metrics(t
     assert [(it.number, it.env_steps) for it in its] == [(1, 400), (2, 800), (3, 1200)]
     assert algo.env_runner_group.calls == [("set_shaping_factor_on_runner", f) for f in (1.0, 0.5, 0.0)]
     assert [it.metrics["train/shaping_factor"] for it in its] == [1.0, 0.5, 0.0]
-    assert its[-1].metrics["train/env_steps"] == 1200.0 and its[-1].metrics["train/entropy"] == 1.8  # the batched runner's one module
+    assert its[-1].metrics["train/env_steps"] == 1200.0 and its[-1].metrics["train/entropy"] == 1.8  # batched: one module
     assert its[0].metrics["train/env_steps_per_s"] > 0 and "train/partner_share" not in its[0].metrics
     assert its[0].history_entry()["env_steps"] == 400.0 and "elapsed_s" in its[0].history_entry()
 
@@ -72,7 +72,7 @@ def test_a_resumed_loop_goes_on_counting_and_a_partner_schedule_reaches_the_runn
     (it,) = ppo_iterations(algo, cfg, Progress(iteration=2, env_steps=800, elapsed_s=60.0))
     assert (it.number, it.env_steps) == (3, 1200) and it.elapsed_s >= 60.0
     assert ("set_partner_share_on_runner", 0.5) in algo.env_runner_group.calls
-    assert it.metrics["train/partner_share"] == 0.5 and it.metrics["train/entropy"] == 1.2  # the stock runner's learner beside the partner
+    assert it.metrics["train/partner_share"] == 0.5 and it.metrics["train/entropy"] == 1.2  # stock: the learner
 
 
 def _iteration(number: int) -> Iteration:
