@@ -1,8 +1,8 @@
 """What each part of the Bayes-Nash agent adds: ablations against H_proxy and PPO_SP on cramped_room.
 
 Every agent plays the same (seed, position) units as ``bnash evaluate`` (episodes seeded by the
-unit, both player positions; model seed 0 for every episode seed, the only one shipped for every
-model), so the rows are paired and comparable:
+unit, both player positions; episode seed s plays the models of training seed s, all five shipped
+for cramped_room), so the rows are paired and comparable:
 
 - the single policies: PPO_SP, PPO_noop^0.75 (the ingredients of the paper's type set without
   human data; the better of the two is "best single"), PPO_BC (built from human data);
@@ -14,9 +14,16 @@ model), so the rows are paired and comparable:
   that knows the true type, and the belief's accuracy: how often and how soon the HMM puts the
   true type on top (``belief_accuracy.png``).
 
+Each training seed's models differ in quality (one seed's PPO_SP and PPO_noop^0.75 score half of
+the others' with H_proxy), so the standard errors across seeds are wide while the rows move
+together. The paired table compares every Bayes-Nash row with the best single policy and with
+PPO_BC, and the default agent with each ablation, seed by seed: the mean of the per-seed
+differences, its standard error, and a one-sided paired t-test (scipy).
+
 Writes ``benchmarks/results/ablations.{json,md}`` and the plot; ends with one JSON line
 (``bayes_nash``, ``k1``, ``best_single``, ``ppo_bc``, ``constant_game_share`` for the default agent
-with H_proxy, and more). ``--quick``: 2 seeds x 2 episodes.
+with H_proxy, and more). ``--quick``: 2 seeds x 2 episodes. ``--from-results`` rewrites the tables
+and the JSON line from the saved ``ablations.json`` without playing.
 """
 
 from __future__ import annotations
@@ -45,8 +52,9 @@ PAPER_TYPES = ["ppo_sp", "ppo_noop0.75"]
 DEFAULT = BayesNashSettings()
 
 
-# Only training seed 0 is shipped for most models: every episode seed plays seed 0's models.
-MODEL_SEED = 0
+# Episode seed s plays training seed s's models (cramped_room ships seeds 0-4 of every model); a
+# missing model is an error, not a silent stand-in.
+MODEL_SEED = None
 
 
 def bayes_nash(name: str, types: list[str] = PAPER_TYPES, **settings: Any) -> Player:
@@ -83,14 +91,114 @@ def belief_top_curve(result: PairingResult, true_type: str) -> np.ndarray:
     return np.mean([trace[1:].argmax(axis=1) == index for trace in traces], axis=0)
 
 
+DEFAULT_ROW = "Bayes-Nash (default: leaf values)"
+
+
+def paired_difference(rows: dict[str, dict[str, Any]], agent: str, reference: str) -> dict[str, Any]:
+    """``agent`` minus ``reference`` seed by seed: mean, SE, ratio of means, one-sided p of agent > reference."""
+    from scipy import stats
+
+    mine, base = rows[agent]["per_seed"], rows[reference]["per_seed"]
+    diff = np.array([mine[s] - base[s] for s in mine if s in base])
+    stderr = float(diff.std(ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else float("nan")
+    if len(diff) > 1 and diff.std() > 0:
+        p = float(stats.ttest_1samp(diff, 0.0, alternative="greater").pvalue)
+    else:  # no spread: the sign decides
+        p = float(diff.mean() <= 0)
+    return {"agent": agent, "reference": reference, "diff": float(diff.mean()), "stderr": stderr,
+            "ratio": rows[agent]["mean"] / rows[reference]["mean"], "p": p}
+
+
+def paired_comparisons(rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """Every Bayes-Nash row against the best single policy and PPO_BC; the default against each ablation."""
+    singles = {n: rows[n]["mean"] for n in ("PPO_SP", "PPO_noop0.75") if n in rows}
+    agents = [n for n, row in rows.items() if "constant_game_share" in row]  # the Bayes-Nash rows
+    references = [max(singles, key=singles.__getitem__)] + (["PPO_BC"] if "PPO_BC" in rows else [])
+    out = [paired_difference(rows, a, ref) for ref in references for a in agents]
+    # What each part adds: the default minus the agent with that part removed or changed.
+    return out + [paired_difference(rows, DEFAULT_ROW, a) for a in agents if a != DEFAULT_ROW]
+
+
+def paired_tables(results: dict[str, dict[str, Any]]) -> tuple[str, dict[str, list[dict[str, Any]]]]:
+    """The paired comparisons per partner, as markdown and as data."""
+    paired = {partner: paired_comparisons(rows) for partner, rows in results.items()
+              if DEFAULT_ROW in rows and ("PPO_SP" in rows or "PPO_noop0.75" in rows)}
+    table = [{"partner": partner, "agent": r["agent"], "minus": r["reference"],
+              "paired difference": f"{r['diff']:+.1f} ± {r['stderr']:.1f}", "ratio": f"{r['ratio']:.3f}",
+              "p (one-sided, >)": f"{r['p']:.3g}"} for partner, rs in paired.items() for r in rs]
+    return format_table(table, ["partner", "agent", "minus", "paired difference", "ratio", "p (one-sided, >)"]), paired
+
+
+def summary_line(results: dict[str, dict[str, Any]], paired: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
+    """The JSON line: the default agent and its ablations with H_proxy, and the PPO_SP check."""
+    h = results.get("h_proxy", {})
+    bn = h.get("Bayes-Nash (default: leaf values)", {})
+    singles = {n: h[n]["mean"] for n in ("PPO_SP", "PPO_noop0.75") if n in h}
+
+    def mean(name: str) -> float:
+        return round(h.get(name, {}).get("mean", float("nan")), 2)
+
+    line: dict[str, Any] = {
+        "bayes_nash": mean("Bayes-Nash (default: leaf values)"),
+        "bayes_nash_no_leaf": mean("without leaf values (the paper's game)"),
+        "k1": mean("k = 1 (type switching, no game)"),
+        "best_response": mean("best response, no equilibria"),
+        "expected": mean("expected over the belief"),
+        "best_single": round(max(singles.values()), 2) if singles else None,
+        "ppo_bc": mean("PPO_BC"),
+        "constant_game_share": round(bn.get("constant_game_share", float("nan")), 4),
+        "constant_game_share_no_leaf": round(h.get("without leaf values (the paper's game)", {}).get("constant_game_share",
+                                                                                                 float("nan")), 4),
+    }
+    for r in paired.get("h_proxy", []):
+        if r["agent"] == DEFAULT_ROW and r["reference"] in ("PPO_SP", "PPO_noop0.75", "PPO_BC"):
+            key = "best_single" if r["reference"] != "PPO_BC" else "ppo_bc"
+            line[f"bayes_nash_over_{key}_ratio"] = round(r["ratio"], 3)
+            line[f"bayes_nash_minus_{key}_paired"] = round(r["diff"], 2)
+            line[f"bayes_nash_minus_{key}_p"] = round(r["p"], 4)
+    if "ppo_sp" in results:
+        line["bayes_nash_with_ppo_sp"] = round(results["ppo_sp"]["Bayes-Nash (default: leaf values)"]["mean"], 2)
+        line["ppo_sp_with_ppo_sp"] = round(results["ppo_sp"]["PPO_SP"]["mean"], 2)
+    return line
+
+
+def rewrite_from_results() -> None:
+    """The tables and the JSON line again from the saved ablations.json (new columns, no new episodes)."""
+    saved = json.loads((RESULTS / "ablations.json").read_text())
+    seeds, episodes, results = saved["seeds"], saved["episodes_per_seed"], saved["results"]
+    main_md = (RESULTS / "ablations.md").read_text().split("\n\nPaired")[0].rstrip("\n")
+    paired_md, paired = paired_tables(results)
+    line = summary_line(results, paired)
+    write_markdown(main_md, paired_md, len(seeds), episodes, rewritten=True)
+    (RESULTS / "ablations.json").write_text(json.dumps({**saved, "paired": paired, "summary": line}, indent=1,
+                                                        default=float))
+    print(paired_md)
+    print(json.dumps(line))
+
+
+def write_markdown(main_md: str, paired_md: str, num_seeds: int, episodes: int, rewritten: bool = False) -> None:
+    header = (f"`benchmarks/ablations.py`: cramped_room, {num_seeds} seeds x {episodes} episodes per pairing;"
+              " mean ± standard error across seeds.\n\n")
+    body = main_md if rewritten else header + main_md
+    (RESULTS / "ablations.md").write_text(
+        body + "\n\nPaired by seed (the rows share their models and episode seeds): each Bayes-Nash row minus the"
+        " best single policy of the type set and minus PPO_BC, and the default agent minus each ablation (what that"
+        " part adds); mean ± SE of the per-seed differences, the ratio of the means, a one-sided paired"
+        " t-test.\n\n" + paired_md + "\n")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="2 seeds x 2 episodes per pairing")
     parser.add_argument("--seeds", type=int, default=5)
-    parser.add_argument("--episodes-per-seed", type=int, default=20, help="even: half in each position")
+    parser.add_argument("--episodes-per-seed", type=int, default=10, help="even: half in each position")
     parser.add_argument("--partners", default="h_proxy;ppo_sp;noop(ppo_sp,0.75)", help="separated by ;")
     parser.add_argument("--num-cpus", type=int, default=2)
+    parser.add_argument("--from-results", action="store_true", help="rewrite the tables from ablations.json")
     args = parser.parse_args()
+    if args.from_results:
+        rewrite_from_results()
+        return
     seeds = list(range(2 if args.quick else args.seeds))
     per_unit = 1 if args.quick else args.episodes_per_seed // 2
     with ray_session(RayConfig(num_cpus=args.num_cpus)):
@@ -128,32 +236,15 @@ def run(args: argparse.Namespace, seeds: list[int], per_unit: int) -> None:
     md = format_table(table, ["partner", "agent", "sparse return", "constant games", "distinct robot sequences",
                               "true type on top"])
     print("\n" + md)
-    h = results.get("h_proxy", {})
-    bn = h.get("Bayes-Nash (default: leaf values)", {})
-    singles = {n: h[n]["mean"] for n in ("PPO_SP", "PPO_noop0.75") if n in h}
-    line: dict[str, Any] = {
-        "bayes_nash": round(bn.get("mean", float("nan")), 2),
-        "bayes_nash_no_leaf": round(h.get("without leaf values (the paper's game)", {}).get("mean", float("nan")), 2),
-        "k1": round(h.get("k = 1 (type switching, no game)", {}).get("mean", float("nan")), 2),
-        "best_response": round(h.get("best response, no equilibria", {}).get("mean", float("nan")), 2),
-        "expected": round(h.get("expected over the belief", {}).get("mean", float("nan")), 2),
-        "best_single": round(max(singles.values()), 2) if singles else None,
-        "ppo_bc": round(h.get("PPO_BC", {}).get("mean", float("nan")), 2),
-        "constant_game_share": round(bn.get("constant_game_share", float("nan")), 4),
-        "constant_game_share_no_leaf": round(h.get("without leaf values (the paper's game)", {}).get("constant_game_share",
-                                                                                                 float("nan")), 4),
-    }
-    if "ppo_sp" in results:
-        line["bayes_nash_with_ppo_sp"] = round(results["ppo_sp"]["Bayes-Nash (default: leaf values)"]["mean"], 2)
-        line["ppo_sp_with_ppo_sp"] = round(results["ppo_sp"]["PPO_SP"]["mean"], 2)
+    paired_md, paired = paired_tables(results)
+    print("\n" + paired_md)
+    line = summary_line(results, paired)
     if not args.quick:
         RESULTS.mkdir(exist_ok=True)
-        (RESULTS / "ablations.md").write_text(
-            f"`benchmarks/ablations.py`: cramped_room, {len(seeds)} seeds x {2 * per_unit} episodes per pairing;"
-            " mean ± standard error across seeds.\n\n" + md + "\n")
+        write_markdown(md, paired_md, len(seeds), 2 * per_unit)
         (RESULTS / "ablations.json").write_text(json.dumps(
             {"seeds": seeds, "episodes_per_seed": 2 * per_unit, "wall_clock_s": time.time() - start, "results": results,
-             "summary": line}, indent=1, default=float))
+             "paired": paired, "summary": line}, indent=1, default=float))
         if curves:
             belief_accuracy_png(curves, RESULTS / "belief_accuracy.png")
         (RESULTS / "ablations_partial.json").unlink(missing_ok=True)

@@ -4,9 +4,10 @@
 # only), best response instead of equilibria, type selection over the whole belief, and each type
 # alone through the planner. benchmarks/ablations.py runs the same rows with the single policies
 # and the oracle beside them.
-# 7 x 2 = 14 jobs of 5 seeds x 40 episodes (200 episodes a job). Size: about 32 min on 2 free
+# 7 x 2 = 14 jobs of 5 seeds x 10 episodes (50 episodes a job). Size: about 12 min on 2 free
 # cores (0.8 to 2.1 CPU seconds per 400-step episode: no_leaf the cheapest, expected, which plans
-# with every type, the dearest; measured on the shipped cramped_room models).
+# with every type, the dearest; measured on the shipped cramped_room models). The larger-sample
+# table, with a third partner and the oracle, is benchmarks/ablations.py's.
 #   bnash evaluate +sweep=ablations
 defaults:
   - override /hydra/launcher: bnash_ray
@@ -28,7 +29,7 @@ agent:
   kind: bayes_nash
   types: [ppo_sp, ppo_noop0.75]
 seeds: [0, 1, 2, 3, 4]  # episode seeds (each plays its training seed's models where shipped, else seed 0's)
-episodes_per_seed: 40  # per seed, half in each player position: sizes the sweep (see the top)
+episodes_per_seed: 10  # per seed, half in each player position: sizes the sweep (see the top)
 parallel: false
 gif: false
 tracking:
