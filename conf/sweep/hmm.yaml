@@ -1,6 +1,6 @@
 # @package _global_
 # Sweep the HMM's stickiness ρ and emission floor ε, against both partners:
-# 4 x 3 x 2 = 24 jobs of 5 seeds x 20 episodes (100 episodes a job). Size: about 27 min on 2 free
+# 4 x 3 x 2 = 24 jobs of 5 seeds x 10 episodes (50 episodes a job). Size: about 25 min on 2 free
 # cores (the default agent, k = 4, H = 10 with leaf values: about 1.3 CPU seconds per 400-step
 # episode, measured on the shipped cramped_room models).
 defaults:
@@ -21,7 +21,7 @@ hydra:
       name: hmm
       results_dir: benchmarks/results/sweeps/hmm  # the table and figure (relative to where bnash runs)
 seeds: [0, 1, 2, 3, 4]  # episode seeds (each plays its training seed's models where shipped, else seed 0's)
-episodes_per_seed: 20  # per seed, half in each player position: sizes the sweep (see the top)
+episodes_per_seed: 10  # per seed, half in each player position: sizes the sweep (see the top)
 parallel: false
 gif: false
 tracking:

@@ -1,7 +1,8 @@
 # @package _global_
 # Sweep the type set: the paper's pairs, and larger sets with more noop rates, against both
-# partners: 4 x 2 = 8 jobs of 5 seeds x 40 episodes (200 episodes a job). Size: about 20 min on
-# 2 free cores (about 1.3 CPU seconds per 400-step episode with 2 types, a little more with 4).
+# partners: 4 x 2 = 8 jobs of 5 seeds x 40 episodes (200 episodes a job). Size: 36.6 min on 2 free
+# cores, measured (benchmarks/results/sweeps/types/; about 2.7 CPU seconds per 400-step episode
+# with two jobs at once, 2 or 4 types alike).
 defaults:
   - override /hydra/launcher: bnash_ray
 
