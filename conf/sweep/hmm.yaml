@@ -20,7 +20,7 @@ hydra:
       root: ${tracking.root}
       name: hmm
       results_dir: benchmarks/results/sweeps/hmm  # the table and figure (relative to where bnash runs)
-seeds: [0, 1, 2, 3, 4]  # episode seeds (each plays its training seed's models where shipped, else seed 0's)
+seeds: [0, 1, 2, 3, 4]  # episode seeds (seed s plays training seed s's models; cramped_room ships seeds 0-4)
 episodes_per_seed: 10  # per seed, half in each player position: sizes the sweep (see the top)
 parallel: false
 gif: false
