@@ -1,8 +1,8 @@
 # @package _global_
 # Sweep the HMM's stickiness ρ and emission floor ε, against both partners:
-# 4 x 3 x 2 = 24 jobs of 5 seeds x 10 episodes (50 episodes a job). Size: about 25 min on 2 free
-# cores (the default agent, k = 4, H = 10 with leaf values: about 1.3 CPU seconds per 400-step
-# episode, measured on the shipped cramped_room models).
+# 4 x 3 x 2 = 24 jobs of 5 seeds x 10 episodes (50 episodes a job). Size: 30.6 min on 2 cores,
+# measured (benchmarks/results/sweeps/hmm/; the default agent, k = 4, H = 10 with leaf values: about
+# 1.3 CPU seconds per 400-step episode alone, 2.9 with two jobs at once).
 defaults:
   - override /hydra/launcher: bnash_ray
 
