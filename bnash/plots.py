@@ -212,7 +212,9 @@ def sweep_figure_png(rows: Sequence[Mapping[str, object]], axes: Mapping[str, Se
     every axis's value), ``axes`` the swept values in order. Axes with one value are left out.
 
     Two numeric axes or more: a heatmap of the first two (rows x columns) per combination of the
-    others, on one colour scale. Otherwise the first axis (the first numeric one if any) along x, a
+    others. The panels of one column (the same values of every other axis but the first, say one
+    partner) share a colour scale and its bar: partners whose returns differ by a hundred would
+    otherwise leave the weaker one's panel in one flat colour. Otherwise the first axis (the first numeric one if any) along x, a
     line for numbers or bars for categories, per combination of the others. A job without a value
     is a blank cell, a gap in the line or a missing bar. ``label`` names ``value`` on the axis.
     """
@@ -232,27 +234,37 @@ def sweep_figure_png(rows: Sequence[Mapping[str, object]], axes: Mapping[str, Se
     fig, axs = plt.subplots(n_rows, n_cols, figsize=(max(5.0, n_cols * panel_w), max(3.0, n_rows * panel_h + 0.6)),
                             squeeze=False, sharey=len(grid) < 2, layout="constrained")
     means = [pivot_cells(rows, grid, value, fixed) for fixed in panels]
-    finite = np.concatenate([m.ravel() for m in means])
-    finite = finite[np.isfinite(finite)]
-    scale = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)  # shared by the heatmaps
-    image = None
+    columns = [n % n_cols for n in range(len(panels))] if len(facets) >= 2 else list(range(len(panels)))
+    scales = colour_scales(means, columns)
+    images: dict[int, matplotlib.image.AxesImage] = {}
     for n, (fixed, mean) in enumerate(zip(panels, means, strict=True)):
         ax = axs[n // n_cols][n % n_cols]
         ax.set_title(", ".join(f"{name}={v}" for name, v in fixed.items()), fontsize=8)
         err = pivot_cells(rows, grid, error, fixed)
         if len(grid) == 2:
-            image = _heatmap_panel(ax, mean, err, grid, scale)
+            images[columns[n]] = _heatmap_panel(ax, mean, err, grid, scales[n])
         else:
             _curve_panel(ax, np.atleast_1d(mean), np.nan_to_num(np.atleast_1d(err)), grid, bool(set(grid) & set(numeric)))
             ax.set_ylabel(label if n % n_cols == 0 else "", fontsize=8)
     for n in range(len(panels), n_rows * n_cols):
         axs[n // n_cols][n % n_cols].set_axis_off()
     fig.suptitle("\n".join(textwrap.wrap(title, width=int(fig.get_figwidth() * 10))), fontsize=10)
-    if image is not None:
-        fig.colorbar(image, ax=axs.ravel().tolist(), shrink=0.8, label=label)
+    for column, image in images.items():  # one bar per group of panels that share a scale
+        group = [axs[n // n_cols][n % n_cols] for n in range(len(panels)) if columns[n] == column]
+        fig.colorbar(image, ax=group, shrink=0.8, label=label if column == columns[-1] else "")
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def colour_scales(means: Sequence[np.ndarray], groups: Sequence[int]) -> list[tuple[float, float]]:
+    """Per panel, the (low, high) of the finite values of every panel in its group; (0, 1) if none."""
+    ranges = {}
+    for group in set(groups):
+        values = np.concatenate([m.ravel() for m, g in zip(means, groups, strict=True) if g == group])
+        values = values[np.isfinite(values)]
+        ranges[group] = (float(values.min()), float(values.max())) if values.size else (0.0, 1.0)
+    return [ranges[g] for g in groups]
 
 
 def _heatmap_panel(ax: plt.Axes, mean: np.ndarray, err: np.ndarray, grid: Mapping[str, Sequence[object]],

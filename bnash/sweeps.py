@@ -305,6 +305,15 @@ def write_results(rows: Sequence[Mapping[str, Any]], axes: Mapping[str, Sequence
     return [figure, out_dir / "results.md", out_dir / "results.csv", out_dir / "results.json"]
 
 
+def redraw_results(out_dir: Path) -> list[Path]:
+    """Write ``out_dir``'s figure and tables again from its ``results.json`` (say, after a change to
+    the figure), without running a job: the same rows, axes and summary."""
+    saved = json.loads((out_dir / "results.json").read_text())
+    axes = saved.pop("axes")
+    rows = [{k: math.nan if v is None else v for k, v in row.items()} for row in saved.pop("rows")]
+    return write_results(rows, axes, saved, out_dir)
+
+
 def _blank(value: Any) -> bool:
     return isinstance(value, float) and math.isnan(value)
 

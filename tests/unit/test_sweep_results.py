@@ -15,7 +15,7 @@ from hydra import compose, initialize_config_dir
 
 from bnash import sweeps
 from bnash.config import register_configs
-from bnash.plots import pivot_cells, sweep_figure_png
+from bnash.plots import colour_scales, pivot_cells, sweep_figure_png
 from bnash.tracking import RunRecord
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
@@ -88,6 +88,11 @@ def test_the_files_show_blank_cells_and_the_figure_draws_every_shape(tmp_path: P
     assert saved["wall_clock_s"] == 90.0 and saved["missing"] == 1 and saved["rows"][5]["mean"] is None
     markdown = (tmp_path / "results.md").read_text()
     assert "| 1 | 5 | ppo_sp | FINISHED | 100.0 ± 2.0 | 8 | 30 |" in markdown and "| missing |  |" in markdown
+    # Redrawn from results.json alone, the files come out the same.
+    before = {f.name: f.read_bytes() for f in files if f.suffix != ".png"}
+    (tmp_path / "results.md").unlink()
+    redrawn = sweeps.redraw_results(tmp_path)
+    assert {f.name: f.read_bytes() for f in redrawn if f.suffix != ".png"} == before
     # A sweep whose only job failed still has its files, all blank.
     failed = sweeps.sweep_table(jobs[:1], [_run(jobs[0], status="FAILED")])
     saved = sweeps.write_results(failed, sweeps.sweep_axes(jobs[:1]), {**summary, **sweeps.job_counts(failed)},
@@ -112,3 +117,11 @@ def test_each_shipped_sweep_states_its_size_and_writes_under_benchmarks(name: st
     assert stated, f"conf/sweep/{name}.yaml does not state its size"
     assert [int(g) for g in stated.groups()] == [len(jobs), len(cfg.seeds), cfg.episodes_per_seed]
     assert cfg.hydra.callbacks.mlflow_sweep.results_dir == f"benchmarks/results/sweeps/{name}"
+
+
+def test_heatmaps_share_a_colour_scale_within_a_column_not_across_partners() -> None:
+    strong, weak = np.array([[250.0, 260.0]]), np.array([[150.0, np.nan], [160.0, 155.0]])
+    # Two facets: panels 0 and 2 are one column (one partner), 1 and 3 the other.
+    scales = colour_scales([strong, weak, strong - 10, weak + 5], [0, 1, 0, 1])
+    assert scales == [(240.0, 260.0), (150.0, 165.0), (240.0, 260.0), (150.0, 165.0)]
+    assert colour_scales([np.full((2, 2), np.nan)], [0]) == [(0.0, 1.0)]
