@@ -23,7 +23,8 @@ differences, its standard error, and a one-sided paired t-test (scipy).
 Writes ``benchmarks/results/ablations.{json,md}`` and the plot; ends with one JSON line
 (``bayes_nash``, ``k1``, ``best_single``, ``ppo_bc``, ``constant_game_share`` for the default agent
 with H_proxy, and more). ``--quick``: 2 seeds x 2 episodes. ``--from-results`` rewrites the tables
-and the JSON line from the saved ``ablations.json`` without playing.
+and the JSON line from the saved ``ablations.json`` without playing; ``--only TEXT --merge`` plays only
+the rows whose name contains TEXT and adds them to it.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from bnash.bayes_nash.agent import BayesNashSettings
+from bnash.bayes_nash.types import TypeSpec
 from bnash.config import PlayerConfig, PlayerKind, RayConfig
 from bnash.evaluate.harness import PairingResult, evaluate_pairing
 from bnash.evaluate.parallel import ray_unit_runner
@@ -57,8 +59,8 @@ DEFAULT = BayesNashSettings()
 MODEL_SEED = None
 
 
-def bayes_nash(name: str, types: list[str] = PAPER_TYPES, **settings: Any) -> Player:
-    config = PlayerConfig(name=name, kind=PlayerKind.bayes_nash, types=list(types),
+def bayes_nash(name: str, types: list[str | TypeSpec] | None = None, **settings: Any) -> Player:
+    config = PlayerConfig(name=name, kind=PlayerKind.bayes_nash, types=list(types or PAPER_TYPES),
                           bayes_nash=dataclasses.replace(DEFAULT, **settings))
     return Player(config, fallback_model_seed=MODEL_SEED)
 
@@ -77,6 +79,12 @@ def agents_against(partner: str) -> list[Player]:
             bayes_nash("  expected over the belief", type_selection="expected"),
             bayes_nash("  PPO_SP type alone", types=["ppo_sp"]),
             bayes_nash("  PPO_noop0.75 type alone", types=["ppo_noop0.75"])]
+    if partner == "h_proxy":  # ceilings: the planner told the partner's own policy, and the planner on PPO_BC
+        rows += [bayes_nash("  PPO_noop0.75 type, H_proxy as its human model",
+                            types=[TypeSpec("ppo_noop0.75_h_proxy", "ppo_noop0.75", "h_proxy")]),
+                 bayes_nash("  PPO_SP type, H_proxy as its human model",
+                            types=[TypeSpec("ppo_sp_h_proxy", "ppo_sp", "h_proxy")]),
+                 bayes_nash("  PPO_BC type alone (human data)", types=["ppo_bc"])]
     true_type = {"ppo_sp": "ppo_sp", "noop(ppo_sp,0.75)": "ppo_noop0.75"}.get(partner)
     if true_type:
         rows.append(bayes_nash(f"  oracle type ({true_type})", ablation="oracle", true_type=true_type))
@@ -165,26 +173,22 @@ def summary_line(results: dict[str, dict[str, Any]], paired: dict[str, list[dict
 def rewrite_from_results() -> None:
     """The tables and the JSON line again from the saved ablations.json (new columns, no new episodes)."""
     saved = json.loads((RESULTS / "ablations.json").read_text())
-    seeds, episodes, results = saved["seeds"], saved["episodes_per_seed"], saved["results"]
-    main_md = (RESULTS / "ablations.md").read_text().split("\n\nPaired")[0].rstrip("\n")
-    paired_md, paired = paired_tables(results)
-    line = summary_line(results, paired)
-    write_markdown(main_md, paired_md, len(seeds), episodes, rewritten=True)
+    paired_md, paired = paired_tables(saved["results"])
+    line = summary_line(saved["results"], paired)
+    write_markdown(saved["results"], paired_md, len(saved["seeds"]), saved["episodes_per_seed"])
     (RESULTS / "ablations.json").write_text(json.dumps({**saved, "paired": paired, "summary": line}, indent=1,
                                                         default=float))
     print(paired_md)
     print(json.dumps(line))
 
 
-def write_markdown(main_md: str, paired_md: str, num_seeds: int, episodes: int, rewritten: bool = False) -> None:
-    header = (f"`benchmarks/ablations.py`: cramped_room, {num_seeds} seeds x {episodes} episodes per pairing;"
-              " mean ± standard error across seeds.\n\n")
-    body = main_md if rewritten else header + main_md
+def write_markdown(results: dict[str, dict[str, Any]], paired_md: str, num_seeds: int, episodes: int) -> None:
     (RESULTS / "ablations.md").write_text(
-        body + "\n\nPaired by seed (the rows share their models and episode seeds): each Bayes-Nash row minus the"
-        " best single policy of the type set and minus PPO_BC, and the default agent minus each ablation (what that"
-        " part adds); mean ± SE of the per-seed differences, the ratio of the means, a one-sided paired"
-        " t-test.\n\n" + paired_md + "\n")
+        f"`benchmarks/ablations.py`: cramped_room, {num_seeds} seeds x {episodes} episodes per pairing; mean ±"
+        " standard error across seeds.\n\n" + results_table(results) + "\n\nPaired by seed (the rows share their"
+        " models and episode seeds): each Bayes-Nash row minus the best single policy of the type set and minus PPO_BC,"
+        " and the default agent minus each ablation (what that part adds); mean ± SE of the per-seed differences, the"
+        " ratio of the means, a one-sided paired t-test.\n\n" + paired_md + "\n")
 
 
 def main() -> None:
@@ -195,6 +199,9 @@ def main() -> None:
     parser.add_argument("--partners", default="h_proxy;ppo_sp;noop(ppo_sp,0.75)", help="separated by ;")
     parser.add_argument("--num-cpus", type=int, default=2)
     parser.add_argument("--from-results", action="store_true", help="rewrite the tables from ablations.json")
+    parser.add_argument("--only", default="", help="run only the rows whose name contains this text")
+    parser.add_argument("--merge", action="store_true",
+                        help="add the rows run to the saved ablations.json (same seeds and episodes) instead of replacing it")
     args = parser.parse_args()
     if args.from_results:
         rewrite_from_results()
@@ -208,24 +215,20 @@ def main() -> None:
 def run(args: argparse.Namespace, seeds: list[int], per_unit: int) -> None:
     runner = ray_unit_runner() if args.num_cpus > 1 else None
     start = time.time()
-    table: list[dict[str, Any]] = []
-    results: dict[str, dict[str, Any]] = {}
+    saved: dict[str, Any] = saved_results(seeds, 2 * per_unit) if args.merge else {"results": {}, "wall_clock_s": 0.0}
+    results: dict[str, dict[str, Any]] = saved["results"]
     curves: dict[str, np.ndarray] = {}
     for partner_spec in args.partners.split(";"):
         partner = policy(partner_spec, partner_spec)
-        results[partner_spec] = {}
-        for agent in agents_against(partner_spec):
+        agents = agents_against(partner_spec)
+        rows = results.setdefault(partner_spec, {})
+        for agent in (a for a in agents if args.only in a.name):
             t0 = time.time()
             result = evaluate_pairing(agent, partner, LAYOUT, seeds, per_unit, 400, runner)
             mean, stderr = result.summary()
-            diag = result.diagnostics_summary()
-            results[partner_spec][agent.name.strip()] = {"mean": mean, "stderr": stderr, "per_seed": result.per_seed_means(),
-                                                         **diag}
-            table.append({"partner": partner_spec, "agent": agent.name, "sparse return": f"{mean:.1f} ± {stderr:.1f}",
-                          "constant games": f"{diag['constant_game_share']:.1%}" if diag else "",
-                          "distinct robot sequences": f"{diag['mean_distinct_robot_sequences']:.2f}" if diag else "",
-                          "true type on top": f"{diag['true_type_top_share']:.1%}" if "true_type_top_share" in diag else ""})
-            print(f"{partner_spec:>18} | {agent.name:<42} | {mean:6.1f} ± {stderr:4.1f} | {time.time() - t0:5.0f} s",
+            rows[agent.name.strip()] = {"mean": mean, "stderr": stderr, "per_seed": result.per_seed_means(),
+                                        **result.diagnostics_summary()}
+            print(f"{partner_spec:>18} | {agent.name:<48} | {mean:6.1f} ± {stderr:4.1f} | {time.time() - t0:5.0f} s",
                   flush=True)
             if not args.quick:  # as it goes: a long run that is stopped keeps its finished rows
                 RESULTS.mkdir(exist_ok=True)
@@ -233,22 +236,54 @@ def run(args: argparse.Namespace, seeds: list[int], per_unit: int) -> None:
             true_type = agent.config.bayes_nash.true_type if agent.is_bayes_nash else None
             if agent.name.startswith("Bayes-Nash") and true_type:
                 curves[f"{partner_spec} (true type {true_type})"] = belief_top_curve(result, true_type)
-    md = format_table(table, ["partner", "agent", "sparse return", "constant games", "distinct robot sequences",
-                              "true type on top"])
+        order = [a.name.strip() for a in agents]  # merged rows in the table's order
+        results[partner_spec] = dict(sorted(rows.items(), key=lambda kv: order.index(kv[0]) if kv[0] in order else 99))
+    md = results_table(results)
     print("\n" + md)
     paired_md, paired = paired_tables(results)
     print("\n" + paired_md)
     line = summary_line(results, paired)
     if not args.quick:
         RESULTS.mkdir(exist_ok=True)
-        write_markdown(md, paired_md, len(seeds), 2 * per_unit)
+        write_markdown(results, paired_md, len(seeds), 2 * per_unit)
         (RESULTS / "ablations.json").write_text(json.dumps(
-            {"seeds": seeds, "episodes_per_seed": 2 * per_unit, "wall_clock_s": time.time() - start, "results": results,
-             "paired": paired, "summary": line}, indent=1, default=float))
+            {"seeds": seeds, "episodes_per_seed": 2 * per_unit, "wall_clock_s": saved["wall_clock_s"] + time.time() - start,
+             "results": results, "paired": paired, "summary": line}, indent=1, default=float))
         if curves:
             belief_accuracy_png(curves, RESULTS / "belief_accuracy.png")
         (RESULTS / "ablations_partial.json").unlink(missing_ok=True)
     print(json.dumps(line))
+
+
+def saved_results(seeds: list[int], episodes_per_seed: int) -> dict[str, Any]:
+    """The saved run that ``--merge`` adds rows to; its seeds and episodes must be this run's, so the
+    rows stay paired."""
+    path = RESULTS / "ablations.json"
+    if not path.is_file():
+        raise SystemExit(f"--merge: {path} does not exist; run without --merge first")
+    saved: dict[str, Any] = json.loads(path.read_text())
+    if saved["seeds"] != seeds or saved["episodes_per_seed"] != episodes_per_seed:
+        raise SystemExit(f"--merge: {path} has seeds {saved['seeds']} x {saved['episodes_per_seed']} episodes, this run"
+                         f" {seeds} x {episodes_per_seed}; pass the same --seeds and --episodes-per-seed")
+    for rows in saved["results"].values():  # JSON keys are strings: back to the int seeds a new row has
+        for row in rows.values():
+            row["per_seed"] = {int(k): v for k, v in row["per_seed"].items()}
+    return saved
+
+
+def results_table(results: dict[str, dict[str, Any]]) -> str:
+    """The main table: one row per (partner, agent), the Bayes-Nash variants indented under the default."""
+    table = []
+    for partner, rows in results.items():
+        for name, row in rows.items():
+            shown = name if name.startswith("Bayes-Nash") or "constant_game_share" not in row else f"  {name}"
+            table.append({"partner": partner, "agent": shown, "sparse return": f"{row['mean']:.1f} ± {row['stderr']:.1f}",
+                          "constant games": f"{row['constant_game_share']:.1%}" if "constant_game_share" in row else "",
+                          "distinct robot sequences": f"{row['mean_distinct_robot_sequences']:.2f}"
+                          if "mean_distinct_robot_sequences" in row else "",
+                          "true type on top": f"{row['true_type_top_share']:.1%}" if "true_type_top_share" in row else ""})
+    return format_table(table, ["partner", "agent", "sparse return", "constant games", "distinct robot sequences",
+                                "true type on top"])
 
 
 if __name__ == "__main__":
