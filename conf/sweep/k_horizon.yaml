@@ -1,7 +1,8 @@
 # @package _global_
 # Sweep the game size k and the planning horizon H of the Bayes-Nash agent, with and without leaf
 # values, against both partners: 5 x 4 x 2 x 2 = 80 jobs of 5 seeds x 2 episodes (10 episodes a job,
-# one in each player position per seed). Size: about 40 min on 2 cores. One 400-step episode costs
+# one in each player position per seed). Size: measured 67.1 min on 2 cores, about 20 of them shared
+# with other jobs (benchmarks/results/sweeps/k_horizon/). One 400-step episode costs
 # about 0.08 H + 0.00014 k^2 H CPU seconds, plus 0.032 k^2 with leaf values (the critic on the k x k
 # end states): 0.5 s at k = 1, H = 5 and 12.7 s at k = 16, H = 40 with the critic, measured on the
 # shipped cramped_room models one job at a time; two jobs at once on this machine's 2 vCPUs take
