@@ -52,6 +52,8 @@ LAYOUT = "cramped_room"
 RESULTS = Path(__file__).resolve().parent / "results"
 PAPER_TYPES = ["ppo_sp", "ppo_noop0.75"]
 DEFAULT = BayesNashSettings()
+DEFAULT_ROW = "Bayes-Nash (default: leaf values)"
+SINGLES = ("PPO_SP", "PPO_noop0.75")  # the type set's own policies: the best of them is "best single"
 
 
 # Episode seed s plays training seed s's models (cramped_room ships seeds 0-4 of every model); a
@@ -72,7 +74,7 @@ def policy(name: str, spec: str) -> Player:
 def agents_against(partner: str) -> list[Player]:
     """The rows of the table for one partner."""
     rows = [policy("PPO_SP", "ppo_sp"), policy("PPO_noop0.75", "ppo_noop0.75"), policy("PPO_BC", "ppo_bc"),
-            bayes_nash("Bayes-Nash (default: leaf values)"),
+            bayes_nash(DEFAULT_ROW),
             bayes_nash("  without leaf values (the paper's game)", leaf_value="none"),
             bayes_nash("  k = 1 (type switching, no game)", ablation="k1"),
             bayes_nash("  best response, no equilibria", ablation="best_response"),
@@ -88,7 +90,7 @@ def agents_against(partner: str) -> list[Player]:
     true_type = {"ppo_sp": "ppo_sp", "noop(ppo_sp,0.75)": "ppo_noop0.75"}.get(partner)
     if true_type:
         rows.append(bayes_nash(f"  oracle type ({true_type})", ablation="oracle", true_type=true_type))
-        rows[3] = bayes_nash("Bayes-Nash (default: leaf values)", true_type=true_type)
+        rows[3] = bayes_nash(DEFAULT_ROW, true_type=true_type)
     return rows
 
 
@@ -99,7 +101,9 @@ def belief_top_curve(result: PairingResult, true_type: str) -> np.ndarray:
     return np.mean([trace[1:].argmax(axis=1) == index for trace in traces], axis=0)
 
 
-DEFAULT_ROW = "Bayes-Nash (default: leaf values)"
+def best_single(rows: dict[str, dict[str, Any]]) -> str | None:
+    """The name of the better-scoring single policy of the type set among ``rows``, if any ran."""
+    return max((n for n in SINGLES if n in rows), key=lambda n: rows[n]["mean"], default=None)
 
 
 def paired_difference(rows: dict[str, dict[str, Any]], agent: str, reference: str) -> dict[str, Any]:
@@ -119,9 +123,9 @@ def paired_difference(rows: dict[str, dict[str, Any]], agent: str, reference: st
 
 def paired_comparisons(rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
     """Every Bayes-Nash row against the best single policy and PPO_BC; the default against each ablation."""
-    singles = {n: rows[n]["mean"] for n in ("PPO_SP", "PPO_noop0.75") if n in rows}
     agents = [n for n, row in rows.items() if "constant_game_share" in row]  # the Bayes-Nash rows
-    references = [max(singles, key=singles.__getitem__)] + (["PPO_BC"] if "PPO_BC" in rows else [])
+    best = best_single(rows)
+    references = ([best] if best else []) + (["PPO_BC"] if "PPO_BC" in rows else [])
     out = [paired_difference(rows, a, ref) for ref in references for a in agents]
     # What each part adds: the default minus the agent with that part removed or changed.
     return out + [paired_difference(rows, DEFAULT_ROW, a) for a in agents if a != DEFAULT_ROW]
@@ -130,7 +134,7 @@ def paired_comparisons(rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
 def paired_tables(results: dict[str, dict[str, Any]]) -> tuple[str, dict[str, list[dict[str, Any]]]]:
     """The paired comparisons per partner, as markdown and as data."""
     paired = {partner: paired_comparisons(rows) for partner, rows in results.items()
-              if DEFAULT_ROW in rows and ("PPO_SP" in rows or "PPO_noop0.75" in rows)}
+              if DEFAULT_ROW in rows and best_single(rows)}
     table = [{"partner": partner, "agent": r["agent"], "minus": r["reference"],
               "paired difference": f"{r['diff']:+.1f} ± {r['stderr']:.1f}", "ratio": f"{r['ratio']:.3f}",
               "p (one-sided, >)": f"{r['p']:.3g}"} for partner, rs in paired.items() for r in rs]
@@ -140,32 +144,32 @@ def paired_tables(results: dict[str, dict[str, Any]]) -> tuple[str, dict[str, li
 def summary_line(results: dict[str, dict[str, Any]], paired: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     """The JSON line: the default agent and its ablations with H_proxy, and the PPO_SP check."""
     h = results.get("h_proxy", {})
-    bn = h.get("Bayes-Nash (default: leaf values)", {})
-    singles = {n: h[n]["mean"] for n in ("PPO_SP", "PPO_noop0.75") if n in h}
+    bn = h.get(DEFAULT_ROW, {})
+    best = best_single(h)
 
     def mean(name: str) -> float:
         return round(h.get(name, {}).get("mean", float("nan")), 2)
 
     line: dict[str, Any] = {
-        "bayes_nash": mean("Bayes-Nash (default: leaf values)"),
+        "bayes_nash": mean(DEFAULT_ROW),
         "bayes_nash_no_leaf": mean("without leaf values (the paper's game)"),
         "k1": mean("k = 1 (type switching, no game)"),
         "best_response": mean("best response, no equilibria"),
         "expected": mean("expected over the belief"),
-        "best_single": round(max(singles.values()), 2) if singles else None,
+        "best_single": mean(best) if best else None,
         "ppo_bc": mean("PPO_BC"),
         "constant_game_share": round(bn.get("constant_game_share", float("nan")), 4),
         "constant_game_share_no_leaf": round(h.get("without leaf values (the paper's game)", {}).get("constant_game_share",
                                                                                                  float("nan")), 4),
     }
     for r in paired.get("h_proxy", []):
-        if r["agent"] == DEFAULT_ROW and r["reference"] in ("PPO_SP", "PPO_noop0.75", "PPO_BC"):
-            key = "best_single" if r["reference"] != "PPO_BC" else "ppo_bc"
+        if r["agent"] == DEFAULT_ROW and r["reference"] in (best, "PPO_BC"):
+            key = "ppo_bc" if r["reference"] == "PPO_BC" else "best_single"
             line[f"bayes_nash_over_{key}_ratio"] = round(r["ratio"], 3)
             line[f"bayes_nash_minus_{key}_paired"] = round(r["diff"], 2)
             line[f"bayes_nash_minus_{key}_p"] = round(r["p"], 4)
     if "ppo_sp" in results:
-        line["bayes_nash_with_ppo_sp"] = round(results["ppo_sp"]["Bayes-Nash (default: leaf values)"]["mean"], 2)
+        line["bayes_nash_with_ppo_sp"] = round(results["ppo_sp"][DEFAULT_ROW]["mean"], 2)
         line["ppo_sp_with_ppo_sp"] = round(results["ppo_sp"]["PPO_SP"]["mean"], 2)
     return line
 

@@ -214,8 +214,9 @@ def sweep_figure_png(rows: Sequence[Mapping[str, object]], axes: Mapping[str, Se
     Two numeric axes or more: a heatmap of the first two (rows x columns) per combination of the
     others. The panels of one column (the same values of every other axis but the first, say one
     partner) share a colour scale and its bar: partners whose returns differ by a hundred would
-    otherwise leave the weaker one's panel in one flat colour. Otherwise the first axis (the first numeric one if any) along x, a
-    line for numbers or bars for categories, per combination of the others. A job without a value
+    otherwise leave the weaker one's panel in one flat colour. Otherwise the first axis (the first
+    numeric one if any) along x, a line for numbers or bars for categories, per combination of the
+    others. A job without a value
     is a blank cell, a gap in the line or a missing bar. ``label`` names ``value`` on the axis.
     """
     path = Path(path)
