@@ -28,6 +28,7 @@ from bnash.config import (
     PlayConfig,
     PopulationConfig,
     PPOTrainConfig,
+    TrackingServeConfig,
     TrainPartnersConfig,
     register_configs,
 )
@@ -293,6 +294,44 @@ def pipeline(cfg: DictConfig) -> None:
     print(json.dumps(_flat_results(results)))
 
 
+@hydra.main(config_path=CONF_DIR, config_name="tracking_serve", version_base="1.3")
+def tracking_serve(cfg: DictConfig) -> None:
+    import signal
+    import threading
+
+    from bnash.runtime.tracking_server import DB_URI_ENV, TrackingServer, TrackingServerError
+
+    try:
+        conf = _to_object(cfg)
+    except ValueError as err:  # a range check of the schema
+        sys.exit(f"bnash tracking serve: {err}")
+    assert isinstance(conf, TrackingServeConfig)
+    server = TrackingServer(Path(conf.state_dir), conf.host, conf.port, os.environ.get(DB_URI_ENV) or None,
+                            conf.workers, conf.default_permission.value, conf.pg_user, conf.postgres_bin)
+    try:
+        url = server.start()
+    except TrackingServerError as err:
+        sys.exit(f"bnash tracking serve: {err}")
+    user = os.environ["MLFLOW_TRACKING_USERNAME"]
+    print(f"bnash tracking server at {url}: every request needs MLflow basic auth (admin {user}, password not shown)",
+          flush=True)
+    state = Path(conf.state_dir).resolve()
+    backend = f"the database in {DB_URI_ENV}" if os.environ.get(DB_URI_ENV) else f"PostgreSQL in {state / 'postgres'}"
+    print(f"  backend: {backend}; artifacts proxied to {state / 'artifacts'}", flush=True)
+    print(f"  jobs log to it with tracking.root={url} and the account in MLFLOW_TRACKING_USERNAME /"
+          " MLFLOW_TRACKING_PASSWORD; Ctrl-C stops it", flush=True)
+    done = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    try:
+        while not done.wait(1.0):
+            if server.exited():
+                sys.exit("bnash tracking serve: the MLflow server exited (see its log in state_dir)")
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.stop()
+
+
 COMMANDS: dict[tuple[str, ...], tuple[Callable[[], None], str]] = {
     ("data", "fetch"): (data_fetch, "download the 2019 human-human trials into the bnash cache"),
     ("data", "replay"): (data_replay, "replay every logged human transition through the simulator"),
@@ -305,6 +344,7 @@ COMMANDS: dict[tuple[str, ...], tuple[Callable[[], None], str]] = {
     ("pipeline",): (pipeline, "data, every training run, then both experiments, for one or more seeds"),
     ("train", "ppo_bc"): (train_ppo_bc, "train PPO_BC: PPO with a frozen BC partner"),
     ("train", "bc"): (train_bc, "behaviour-clone the human trials: BC (train split) and H_proxy (test split)"),
+    ("tracking", "serve"): (tracking_serve, "a shared MLflow server on PostgreSQL with basic auth, for clusters"),
     ("play",): (play, "play with an agent in the browser, its belief live; records the play split"),
 }
 
@@ -331,6 +371,12 @@ def _run_app(command: str, app: Callable[[], None]) -> None:
         what = " ".join(line.strip() for line in str(err).splitlines() if line.strip())
         why = str(err.__cause__ or "").strip().splitlines()[:1]  # OmegaConf's reason; its key and type follow
         sys.exit(f"bnash {command}: {': '.join([what, *why])}")
+    except RuntimeError as err:
+        from bnash.runtime.ray_session import RaySessionError  # Ray itself only on this path
+
+        if isinstance(err, RaySessionError):  # a cluster that refused the token, say: one line, no trace
+            sys.exit(f"bnash {command}: {err}")
+        raise
     finally:
         os.environ.pop(_HYDRA_FULL_ERROR, None)
 

@@ -126,6 +126,40 @@ class TrackingConfig:
     experiment: str = "bnash-train"  # MLflow experiment name
 
 
+class Permission(StrEnum):
+    """What a signed-in user of the tracking server may do with others' experiments (MLflow's basic auth)."""
+
+    READ = "READ"
+    EDIT = "EDIT"
+    MANAGE = "MANAGE"
+    NO_PERMISSIONS = "NO_PERMISSIONS"
+
+
+@dataclass
+class TrackingServeConfig:
+    """``bnash tracking serve``: MLflow's basic-auth server on PostgreSQL, artifacts proxied.
+
+    The admin account is MLFLOW_TRACKING_USERNAME / MLFLOW_TRACKING_PASSWORD from the environment;
+    a lab's own database is BNASH_TRACKING_DB_URI (environment too: its URI may hold a password).
+    """
+
+    host: str = "127.0.0.1"  # where the server listens; another address serves the network (always behind basic auth)
+    port: int = 5000  # its TCP port
+    state_dir: str = "tracking_server"  # bnash's PostgreSQL (postgres/), the artifacts, the auth config and the log
+    workers: int = 2  # the server's worker processes (2 cores here)
+    default_permission: Permission = Permission.READ  # signed-in users' right on others' experiments
+    pg_user: str = "postgres"  # the system user bnash's PostgreSQL runs as when started by root (it refuses root)
+    postgres_bin: str | None = None  # the folder of initdb and pg_ctl; None: Debian's /usr/lib/postgresql/<v>/bin
+
+    def __post_init__(self) -> None:
+        if not 0 < self.port < 65536:
+            raise ValueError(f"port {self.port} is not a TCP port: give 1-65535")
+        if self.workers < 1:
+            raise ValueError(f"workers must be at least 1, got {self.workers}")
+        if not self.host.strip():
+            raise ValueError("host is empty: give an address to listen on, e.g. 127.0.0.1")
+
+
 @dataclass
 class RayConfig:
     """Where Ray runs: a local instance with num_cpus, or an existing cluster at address."""
@@ -374,6 +408,7 @@ def register_configs() -> None:
     cs.store(name="crossplay_schema", node=CrossplayConfig)
     cs.store(name="train_bc_schema", node=BCTrainConfig)
     cs.store(name="play_schema", node=PlayConfig)
+    cs.store(name="tracking_serve_schema", node=TrackingServeConfig)
 
 
 @dataclass

@@ -44,6 +44,7 @@ from bnash import tracking
 PARENT_ENV = "BNASH_SWEEP_PARENT_RUN_ID"
 JOB_KEY_TAG = "sweep_job_key"  # the readable key
 JOB_HASH_TAG = "sweep_job_hash"  # its hash: safe inside an MLflow filter string, whatever the quotes
+ATTEMPT_TAG = "bnash.attempt"  # on a job's run: which attempt of the job last opened it (1, 2, ...)
 SWEEP_HASH_TAG = "sweep_hash"  # a sweep's identity on its parent run: name, swept params, other overrides
 RETURN_METRIC = "eval/sparse_return"  # what the sweep's figure and table show, with its _stderr
 DIAGNOSTIC_PREFIX = "bnash/"  # the jobs' diagnostics the table carries (one level: not .../<type name>)
@@ -92,9 +93,11 @@ class MlflowSweepCallback(Callback):
         if launcher is not None and str(launcher.get("_target_", "")).endswith(".BnashRayLauncher"):
             from hydra.utils import instantiate
 
-            problem = instantiate(launcher).problem()
+            ray_launcher = instantiate(launcher)
+            problem = ray_launcher.problem()
             if problem:
                 sys.exit(f"hydra.launcher: {problem}")
+            ray_launcher.join_cluster()  # a refused Ray token ends the sweep here, before its parent run
         tracking.configure(self.root)  # heals the runs a killed earlier attempt left RUNNING
         resume = None
         self.skip_finished = bool(OmegaConf.select(config, "skip_finished", default=False))
@@ -180,6 +183,14 @@ def finished_job(experiment: str, job_key: str, root: str) -> str | None:
     """The id of a FINISHED run of the job ``job_key`` in ``experiment``, if there is one."""
     runs = tracking.search_runs(experiment, _finished_filter(job_key), root)
     return runs[0].info.run_id if runs else None
+
+
+def job_run(experiment: str, parent_run_id: str, job_key: str, root: str) -> tracking.RunRecord | None:
+    """The run of job ``job_key`` under the sweep's parent run, if an attempt opened one: the newest,
+    FINISHED first. A job re-run after its node died finds its first attempt's run here."""
+    runs = tracking.run_records(experiment, f"tags.`mlflow.parentRunId` = '{parent_run_id}' and"
+                                f" tags.{JOB_HASH_TAG} = '{job_tags(job_key)[JOB_HASH_TAG]}'", root)
+    return max(runs, key=lambda r: (r.status == "FINISHED", r.start_s)) if runs else None
 
 
 def _finished_filter(job_key: str) -> str:

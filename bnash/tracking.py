@@ -17,12 +17,14 @@ store happens under a file lock, so parallel jobs on a fresh root do not race to
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import os
 import signal
 import socket
 import subprocess
 import time
+import urllib.error
 import urllib.request
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
@@ -33,6 +35,8 @@ import mlflow
 from filelock import FileLock
 from mlflow.tracking import MlflowClient
 
+from bnash.runtime.tracking_server import PASSWORD_ENV, USERNAME_ENV, mask_uri
+
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_ROOT = PROJECT_ROOT / "mlruns"
 _MAX_PARAM_CHARS = 6000  # MLflow's limit on one param value
@@ -42,6 +46,7 @@ OWNER_ID_TAG = "bnash.owner_id"  # boot id and start time of that process: a reu
 HEALED_TAG = "bnash.healed"  # why heal() ended the run
 END_REASON_TAG = "bnash.end_reason"  # why a run ended FAILED: the exception, the signal or Ctrl-C
 _LOCK_TIMEOUT_S = 120  # waiting longer for another process's first use of the store means it is stuck
+_AUTH_TIMEOUT_S = 30.0  # its first password check is a slow hash, slower still on busy cores
 _HEALTH_TIMEOUT_S = 5.0  # a tracking server that does not answer /health in this time is taken as down
 _MAX_SEARCH = 50_000  # MLflow's largest page of a search
 _ready: set[str] = set()  # tracking URIs this process has created (if needed) and healed
@@ -64,18 +69,50 @@ class TrackingError(ValueError):
     """The tracking store cannot be used: the folder is a file, the server does not answer, ..."""
 
 
+_DATABASE_SCHEMES = ("postgresql", "postgres", "mysql", "mssql", "sqlite")
+
+
+def _check_server(root: str) -> None:
+    """The server answers /health, and takes this process's credentials (MLflow's basic auth)."""
+    base = root.rstrip("/")
+    try:
+        with urllib.request.urlopen(f"{base}/health", timeout=_HEALTH_TIMEOUT_S):
+            pass
+    except (OSError, ValueError) as err:
+        raise TrackingError(f"tracking.root {root}: no MLflow server answers at {base}/health ({err}); start it"
+                            " (`bnash tracking serve`) or give a folder") from err
+    request = urllib.request.Request(f"{base}/api/2.0/mlflow/experiments/search?max_results=1")
+    user, password = os.environ.get(USERNAME_ENV), os.environ.get(PASSWORD_ENV)
+    if user and password:
+        request.add_header("Authorization", "Basic " + base64.b64encode(f"{user}:{password}".encode()).decode())
+    try:
+        with urllib.request.urlopen(request, timeout=_AUTH_TIMEOUT_S):
+            return
+    except urllib.error.HTTPError as err:
+        if err.code not in (401, 403):
+            raise TrackingError(f"tracking.root {root}: the server answered {err.code} {err.reason}") from err
+        if not (user and password):
+            raise TrackingError(f"tracking.root {root}: the server asks for credentials; set {USERNAME_ENV} and"
+                                f" {PASSWORD_ENV}") from err
+        raise TrackingError(f"tracking.root {root}: the server refused the credentials of {USERNAME_ENV}={user}"
+                            " (the password is not shown)") from err
+    except (OSError, ValueError) as err:
+        raise TrackingError(f"tracking.root {root}: the server stopped answering ({err})") from err
+
+
 def check_root(root: str | Path) -> None:
     """Raise TrackingError, naming ``root`` and what is wrong, unless runs can be written there:
-    a folder that is or can be made, or a server that answers (checked in a few seconds, where
-    MLflow's own client would retry for minutes)."""
+    a folder that is or can be made, or a server that answers and takes this process's credentials
+    (checked in a few seconds, where MLflow's own client would retry for minutes). A database URI
+    is refused: bnash logs to a database through a server, which proxies the artifacts too."""
     if _is_server(root):
-        url = f"{str(root).rstrip('/')}/health"
-        try:
-            with urllib.request.urlopen(url, timeout=_HEALTH_TIMEOUT_S):
-                return
-        except (OSError, ValueError) as err:
-            raise TrackingError(f"tracking.root {root}: no MLflow server answers at {url} ({err}); start it"
-                                " (`mlflow server ...`) or give a folder") from err
+        _check_server(str(root))
+        return
+    scheme = str(root).partition("://")[0].split("+")[0].lower()
+    if "://" in str(root) and scheme in _DATABASE_SCHEMES:
+        raise TrackingError(f"tracking.root {mask_uri(str(root))} is a database: start a tracking server on it"
+                            " (`bnash tracking serve`, with the database's URI in BNASH_TRACKING_DB_URI) and give"
+                            " the server's URL, e.g. tracking.root=http://HOST:5000")
     path = Path(root).expanduser().resolve()
     if path.exists() and not path.is_dir():
         raise TrackingError(f"tracking.root {str(root)!r} is a file, not a folder")

@@ -94,7 +94,9 @@ def evaluate_command(cfg: EvaluateConfig, log: Any = print, job_key: str | None 
     """``bnash evaluate``: runs, logs and returns the summary of one pairing.
 
     In a sweep, ``job_key`` (the job's overrides) tags the run and ``parent_run_id`` is the
-    sweep's run; with ``skip_finished`` a job whose run already FINISHED is skipped.
+    sweep's run; with ``skip_finished`` a job whose run already FINISHED is skipped. The pair is the
+    job's stable key: a job re-run under the same parent (its node died) continues the run its first
+    attempt opened, or is skipped if that run FINISHED, so a job never leaves two runs.
     """
     agent, partner = evaluate_players(cfg)
     layout = load_layout(cfg.env.layout).name
@@ -105,10 +107,17 @@ def evaluate_command(cfg: EvaluateConfig, log: Any = print, job_key: str | None 
         if done:
             log(f"skipping {run_name}: run {done} already FINISHED")
             return {"agent": agent.name, "partner": partner.name, "skipped": True, "run_id": done}
+    earlier = (sweeps.job_run(cfg.tracking.experiment, parent_run_id, job_key, cfg.tracking.root)
+               if job_key and parent_run_id else None)
+    if earlier is not None and earlier.status == "FINISHED":
+        log(f"skipping {run_name}: an earlier attempt's run {earlier.run_id} FINISHED")
+        return {"agent": agent.name, "partner": partner.name, "skipped": True, "run_id": earlier.run_id}
     tags = {"kind": "evaluate", "layout": layout, **(sweeps.job_tags(job_key) if job_key else {})}
+    if earlier is not None:
+        tags[sweeps.ATTEMPT_TAG] = str(int(earlier.tags.get(sweeps.ATTEMPT_TAG, "1")) + 1)
     start = time.time()
     with tracking.run(cfg.tracking.experiment, run_name, params=params, root=cfg.tracking.root, tags=tags,
-                      parent_run_id=parent_run_id) as run_id:
+                      parent_run_id=parent_run_id, resume_run_id=earlier.run_id if earlier else None) as run_id:
         result = run_pairing(agent, partner, layout, cfg.seeds, cfg.episodes_per_seed, cfg.env.horizon_steps, cfg.parallel,
                              cfg.gif)
         files = write_pairing_artifacts(result, Path(cfg.output_dir) / run_id, layout, cfg.gif)

@@ -133,12 +133,34 @@ def check_ray_config(cfg: RayConfig, key: str = "ray") -> None:
                              f" it, whose paths must stay within {_MAX_SOCKET_PATH} bytes: give one of at most {room}")
 
 
+TOKEN_PATH_ENV = "RAY_AUTH_TOKEN_PATH"  # Ray's own: the token file of a cluster with token authentication
+
+
+def token_location() -> str:
+    """Where Ray looks for this driver's token: ``RAY_AUTH_TOKEN_PATH``, else ``~/.ray/auth_token``."""
+    return os.environ.get(TOKEN_PATH_ENV) or os.path.expanduser("~/.ray/auth_token")
+
+
 def connect_ray(address: str, **init_kwargs: Any) -> None:
-    """``ray.init(address=...)``; a loopback address is kept loopback (see the module doc)."""
+    """``ray.init(address=...)``; a loopback address is kept loopback (see the module doc).
+
+    Raises:
+        RaySessionError: in one line, when the cluster refuses this driver's token or it has none.
+    """
+    from ray.exceptions import AuthenticationError
+
     host = address.rsplit(":", 1)[0].strip("[]")
     loopback = host in ("localhost", "::1") or host.startswith("127.")
-    with _single_machine_mode() if loopback else contextlib.nullcontext():
-        ray.init(address=address, **init_kwargs)
+    try:
+        with _single_machine_mode() if loopback else contextlib.nullcontext():
+            ray.init(address=address, **init_kwargs)
+    except AuthenticationError as err:
+        ray.shutdown()
+        refused = "InvalidAuthToken" in str(err) or "incorrect" in str(err)
+        why = "refused this driver's Ray token: it does not match the head's" if refused else \
+            "uses token authentication, and this driver has no token"
+        raise RaySessionError(f"the Ray cluster at {address} {why}; the token file is expected at {token_location()}"
+                              f" (a 0600 copy of the head's; {TOKEN_PATH_ENV} moves it)") from None
 
 
 @contextlib.contextmanager
@@ -155,8 +177,12 @@ def ray_session(cfg: RayConfig, torch_threads: int = 1) -> Iterator[None]:
     # BNASH_* settings of this process (e.g. BNASH_DATA_DIR) hold in every worker, and so does its
     # PYTHONPATH, so that a user's partner module (partner._target_=...) imports in the workers too.
     env_vars |= {k: v for k, v in os.environ.items() if k.startswith("BNASH_") or k == "PYTHONPATH"}
-    runtime_env = {"env_vars": env_vars}
+    runtime_env: dict[str, Any] = {"env_vars": env_vars}
     if cfg.address is not None:
+        from bnash.runtime.shipping import job_runtime_env
+
+        # Another node has none of this machine's files: the code and plug-ins travel with the tasks.
+        runtime_env = job_runtime_env(os.getcwd(), env_vars=env_vars)
         connect_ray(cfg.address, include_dashboard=False, runtime_env=runtime_env, log_to_driver=True)
         try:
             yield

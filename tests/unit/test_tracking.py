@@ -96,3 +96,31 @@ def test_first_use_of_a_fresh_store_by_processes_at_the_same_instant(tmp_path: P
     client = MlflowClient(tracking.tracking_uri(tmp_path / "mlruns"))
     experiment = client.get_experiment_by_name("t")
     assert experiment is not None and len(client.search_runs([experiment.experiment_id])) == 2
+
+
+@pytest.mark.parametrize("root", ["postgresql://bob:hunter2@db/mlflow", "postgresql+psycopg2://bob:hunter2@db/mlflow",
+                                  "sqlite:///tmp/mlflow.db"])
+def test_a_database_uri_is_refused_naming_the_server_to_start(root: str) -> None:
+    with pytest.raises(tracking.TrackingError) as refused:
+        tracking.check_root(root)
+    message = str(refused.value)
+    assert "bnash tracking serve" in message and "hunter2" not in message and "\n" not in message
+
+
+def test_a_sweep_job_finds_its_earlier_attempt(tmp_path: Path) -> None:
+    """A job re-run under the same parent finds the run its first attempt opened; another parent's
+    run of the same job is not it."""
+    from bnash import sweeps
+
+    parent = tracking.open_run("e", "sweep/x", root=tmp_path)
+    other_parent = tracking.open_run("e", "sweep/y", root=tmp_path)
+    key = "agent.policy=random,seeds=[0]"
+    assert sweeps.job_run("e", parent, key, str(tmp_path)) is None
+    tracking.open_run("e", "job", tags=sweeps.job_tags(key), root=tmp_path, parent_run_id=other_parent)
+    assert sweeps.job_run("e", parent, key, str(tmp_path)) is None
+    first = tracking.open_run("e", "job", tags=sweeps.job_tags(key), root=tmp_path, parent_run_id=parent)
+    found = sweeps.job_run("e", parent, key, str(tmp_path))
+    assert found is not None and found.run_id == first and found.status == "RUNNING"
+    tracking.close_run(first)
+    found = sweeps.job_run("e", parent, key, str(tmp_path))
+    assert found is not None and found.status == "FINISHED"

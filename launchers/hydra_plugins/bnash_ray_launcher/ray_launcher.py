@@ -32,9 +32,6 @@ from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 
 log = logging.getLogger(__name__)
 
-# A job whose worker process dies (OOM, node lost) is not re-run: a sweep job has side effects
-# (runs, files, MLflow entries), and a silent second run would duplicate them.
-_MAX_RETRIES = 0
 _FORWARDED_PREFIX = "BNASH_"
 
 
@@ -51,6 +48,12 @@ class BnashRayLauncherConf:
     runtime_env_vars: dict[str, str] = field(  # environment of every job's worker process
         default_factory=lambda: {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     )
+    # Re-runs of a job whose worker process or node died (not of one that raised). A bnash job is
+    # keyed by its sweep and overrides, so a re-run continues its MLflow run and never adds a second.
+    max_retries: int = 3
+    ship_code: bool | None = None  # ship code, plug-ins and human data with each job; None: with an address only
+    working_dir: str | None = None  # the folder that ships as the jobs' working folder; None: the driver's
+    py_modules: list[str] = field(default_factory=list)  # more module folders or .py files to ship
 
 
 ConfigStore.instance().store(group="hydra/launcher", name="bnash_ray", node=BnashRayLauncherConf, provider="bnash")
@@ -61,18 +64,26 @@ def _execute_job(
     task_function: TaskFunction,
     sweep_config: DictConfig,
     singleton_state: dict[str, Any],
+    context: Any = None,
 ) -> JobReturn:
     """The body of a job's Ray task: restore Hydra's globals, then ``run_job`` as BasicLauncher does.
 
-    The job runs in the driver's working directory, as under BasicLauncher, so that relative paths
-    in its config mean the same thing; a worker on another machine without that folder stays where
-    its ``ray start`` ran.
+    With shipped code the job runs in its copy of the driver's working folder (Ray's working_dir),
+    with the human data and the tracking account of ``context`` (a
+    :class:`bnash.runtime.shipping.JobContext`). Without, it runs in the driver's folder, as under
+    BasicLauncher, so that relative paths in its config mean the same thing.
     """
     setup_globals()
     Singleton.set_state(singleton_state)
     worker_cwd = os.getcwd()
+    if context is not None:
+        context.apply()
     driver_cwd = str(sweep_config.hydra.runtime.cwd)
-    if os.path.isdir(driver_cwd):
+    if context is not None and context.shipped:
+        from bnash.runtime.shipping import absolute_sys_path
+
+        absolute_sys_path()  # Ray started this worker in the job's copy of the driver's folder
+    elif os.path.isdir(driver_cwd):
         os.chdir(driver_cwd)
     else:
         log.warning("The driver's folder %s does not exist on this node: the job runs in %s", driver_cwd, worker_cwd)
@@ -149,6 +160,10 @@ class BnashRayLauncher(Launcher):
         temp_dir: str | None = None,
         max_concurrent: int | None = None,
         runtime_env_vars: dict[str, str] | None = None,
+        max_retries: int = 3,
+        ship_code: bool | None = None,
+        working_dir: str | None = None,
+        py_modules: Sequence[str] | None = None,
     ) -> None:
         self.address = address
         self.num_cpus = num_cpus
@@ -159,6 +174,10 @@ class BnashRayLauncher(Launcher):
         self.runtime_env_vars = {str(k): str(v) for k, v in (runtime_env_vars or {}).items()}
         if max_concurrent is not None and max_concurrent < 1:
             raise ValueError(f"hydra.launcher.max_concurrent must be at least 1, got {max_concurrent}")
+        self.max_retries = max_retries
+        self.ship_code = address is not None if ship_code is None else ship_code
+        self.working_dir = working_dir
+        self.py_modules = [str(m) for m in (py_modules or [])]
         self.config: DictConfig | None = None
         self.task_function: TaskFunction | None = None
         self.hydra_context: HydraContext | None = None
@@ -211,6 +230,15 @@ class BnashRayLauncher(Launcher):
         forever for CPUs); None if nothing. Checked before any job starts."""
         if self.num_cpus_per_job <= 0:
             return f"num_cpus_per_job must be positive, got {self.num_cpus_per_job}"
+        if self.max_retries < 0:
+            return f"max_retries must be 0 or more, got {self.max_retries}"
+        if self.ship_code:
+            from bnash.runtime.shipping import ShippingError, job_runtime_env
+
+            try:
+                job_runtime_env(self.working_dir or os.getcwd(), self.py_modules)
+            except ShippingError as err:
+                return str(err)
         if self.address is not None:
             return None
         from bnash.config import RayConfig
@@ -224,16 +252,31 @@ class BnashRayLauncher(Launcher):
             return f"num_cpus_per_job ({self.num_cpus_per_job:g}) exceeds num_cpus ({self.num_cpus}): no job could start"
         return None
 
+    def join_cluster(self) -> None:
+        """Connect this process to the cluster at ``address`` now (nothing without one): the sweep's
+        callback calls it before the parent run opens, and ``launch`` then finds Ray connected."""
+        import ray
+
+        if self.address is None or ray.is_initialized():
+            return
+        from bnash.runtime.ray_session import RaySessionError, connect_ray
+
+        try:
+            # Ray takes folders to upload at the job level only: the code ships with the connection.
+            connect_ray(self.address, log_to_driver=True, runtime_env=self._shipped_code())
+        except RaySessionError as err:
+            sys.exit(f"hydra.launcher: {err}")
+
     def _init_ray(self) -> Callable[[], None] | None:
         """Start or join Ray unless it is already up; returns how to stop what this launcher started."""
         import ray
 
         if ray.is_initialized():
             return None
-        from bnash.runtime.ray_session import connect_ray, start_local_ray
+        from bnash.runtime.ray_session import start_local_ray
 
         if self.address is not None:
-            connect_ray(self.address, log_to_driver=True)
+            self.join_cluster()
             return ray.shutdown
         # The same local Ray as every bnash command: a fresh instance (never whatever $RAY_ADDRESS
         # or the last `ray start` points at), on 127.0.0.1 only, whose processes end with the driver.
@@ -245,17 +288,19 @@ class BnashRayLauncher(Launcher):
         import ray
 
         assert self.hydra_context is not None and self.task_function is not None
-        options: dict[str, Any] = {"num_cpus": self.num_cpus_per_job, "max_retries": _MAX_RETRIES}
-        # BNASH_* variables set in the driver (the sweep's MLflow parent run, set by a Hydra
-        # callback at multirun start) reach every job, as they would in-process.
-        env_vars = {k: v for k, v in os.environ.items() if k.startswith(_FORWARDED_PREFIX)} | self.runtime_env_vars
+        options: dict[str, Any] = {"num_cpus": self.num_cpus_per_job, "max_retries": self.max_retries,
+                                   "retry_exceptions": False}
+        env_vars, job_context = self._job_environment()
         if env_vars:
             options["runtime_env"] = {"env_vars": env_vars}
         remote_job = ray.remote(**options)(_execute_job)
+        if self.ship_code:
+            self._check_nodes()
         # Shared by every job: put once in the object store instead of once per task.
         context_ref = ray.put(self.hydra_context)
         task_ref = ray.put(self.task_function)
         state_ref = ray.put(Singleton.get_state())
+        job_context_ref = ray.put(job_context)
 
         results: list[JobReturn | None] = [None] * len(sweep_configs)
         limit = self.max_concurrent or len(sweep_configs)
@@ -265,13 +310,57 @@ class BnashRayLauncher(Launcher):
             while next_job < len(sweep_configs) and len(pending) < limit:
                 config = sweep_configs[next_job]
                 log.info(f"\t#{config.hydra.job.num} : {' '.join(filter_overrides(config.hydra.overrides.task))}")
-                pending[remote_job.remote(context_ref, task_ref, config, state_ref)] = next_job
+                pending[remote_job.remote(context_ref, task_ref, config, state_ref, job_context_ref)] = next_job
                 next_job += 1
             done, _ = ray.wait(list(pending), num_returns=1)
             for ref in done:
                 position = pending.pop(ref)
                 results[position] = self._collect(ref, sweep_configs[position])
         return [r for r in results if r is not None]
+
+    def _shipped_code(self) -> dict[str, Any] | None:
+        """The job-level runtime_env that ships the code and plug-ins (None without ``ship_code``)."""
+        if not self.ship_code:
+            return None
+        from bnash.runtime.shipping import job_runtime_env
+
+        return job_runtime_env(self.working_dir or os.getcwd(), self.py_modules)
+
+    def _job_environment(self) -> tuple[dict[str, str], Any]:
+        """The environment variables of every job's task, and what each job receives in its arguments.
+
+        BNASH_* variables set in the driver (the sweep's MLflow parent run, set by a Hydra callback
+        at multirun start) reach every job, as they would in-process; so does the tracking account,
+        but in the task's arguments, not in the runtime_env that Ray lists. With ``ship_code``, the
+        human data travels too (:mod:`bnash.runtime.shipping`).
+        """
+        from bnash.runtime.shipping import DATA_ENV, DataBundle, JobContext, secrets_from_env
+
+        env_vars = {k: v for k, v in os.environ.items() if k.startswith(_FORWARDED_PREFIX)} | self.runtime_env_vars
+        if not self.ship_code:
+            return env_vars, JobContext(secrets=secrets_from_env())
+        env_vars.pop(DATA_ENV, None)  # the driver's data folder: each node gets its own copy instead
+        data = DataBundle.pack(os.environ.get(DATA_ENV) or "data")
+        return env_vars, JobContext(secrets=secrets_from_env(), data=data, shipped=True)
+
+    def _check_nodes(self) -> None:
+        """One small task on every live node, in the jobs' runtime_env (which fetches the shipped code
+        onto each node ahead of the jobs): refuse the sweep if a node's bnash or Ray differs from the
+        driver's."""
+        import ray
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+        from bnash.runtime.shipping import ShippingError, check_versions, node_versions
+
+        probe = ray.remote(num_cpus=0, max_retries=0)(node_versions)
+        nodes = [n for n in ray.nodes() if n["Alive"]]
+        refs = {n["NodeManagerAddress"] + f" ({n['NodeID'][:8]})":
+                probe.options(scheduling_strategy=NodeAffinitySchedulingStrategy(n["NodeID"], soft=False)).remote()
+                for n in nodes}
+        try:
+            check_versions(node_versions(), {node: ray.get(ref) for node, ref in refs.items()})
+        except ShippingError as err:
+            sys.exit(f"hydra.launcher: {err}")
 
     @staticmethod
     def _collect(ref: Any, sweep_config: DictConfig) -> JobReturn:

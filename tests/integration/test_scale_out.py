@@ -1,0 +1,182 @@
+"""Past one machine: a 3-node Ray cluster with token authentication, each worker in its own network
+and mount namespaces (the checkout hidden from it), logging to a real PostgreSQL-backed MLflow
+server with basic auth; a worker node killed mid-sweep (:mod:`bnash.runtime.netns_cluster`).
+
+Needs root and ``ip netns``, as CI has; elsewhere the module is skipped, saying why.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import secrets
+import shutil
+import subprocess
+import sys
+import time
+import urllib.request
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from bnash.runtime.netns_cluster import NetnsCluster, netns_available
+from bnash.runtime.tracking_server import PASSWORD_ENV, USERNAME_ENV, TrackingServer
+
+pytestmark = pytest.mark.slow
+
+REPO = Path(__file__).resolve().parents[2]
+BNASH = Path(sys.executable).with_name("bnash")
+WHY_NOT = netns_available()
+if WHY_NOT is not None:
+    pytest.skip(f"network namespaces unavailable here ({WHY_NOT})", allow_module_level=True)
+
+USER, PASSWORD = "bnash-test", "pw-" + secrets.token_hex(12)  # made here, never in a file in git
+
+
+class Setup:
+    def __init__(self, cluster: NetnsCluster, url: str) -> None:
+        self.cluster, self.url = cluster, url
+
+    def env(self, **changes: str | None) -> dict[str, str]:
+        """A driver's environment: the cluster's token and the tracking account, unless changed."""
+        env = {k: v for k, v in os.environ.items() if not k.startswith(("RAY_", "MLFLOW_"))}
+        env |= {"RAY_AUTH_TOKEN_PATH": str(self.cluster.token_file), USERNAME_ENV: USER, PASSWORD_ENV: PASSWORD,
+                "RAY_USAGE_STATS_ENABLED": "0", "PYTHONUNBUFFERED": "1"}
+        for key, value in changes.items():
+            if value is None:
+                env.pop(key, None)
+            else:
+                env[key] = value
+        return env
+
+    def in_head(self, command: list[str], env: dict[str, str], timeout_s: float) -> subprocess.CompletedProcess[str]:
+        """Run ``command`` as a driver in the head's namespace, from the checkout (the driver's machine)."""
+        return subprocess.run(self.cluster.in_netns(self.cluster.head, command), env=env, cwd=REPO,
+                              capture_output=True, text=True, timeout=timeout_s)
+
+    def api(self, path: str, body: dict | None = None) -> dict:
+        """One call of MLflow's REST API with the test's account, from this machine's namespace."""
+        request = urllib.request.Request(f"{self.url}/api/2.0/mlflow/{path}",
+                                         data=None if body is None else json.dumps(body).encode(),
+                                         headers={"Content-Type": "application/json"})
+        request.add_header("Authorization", "Basic " + base64.b64encode(f"{USER}:{PASSWORD}".encode()).decode())
+        with urllib.request.urlopen(request, timeout=60) as response:
+            return json.loads(response.read())
+
+    def runs(self, experiment: str, filter_string: str = "") -> list[dict]:
+        found = self.api(f"experiments/get-by-name?experiment_name={experiment}")
+        body = {"experiment_ids": [found["experiment"]["experiment_id"]], "filter": filter_string,
+                "max_results": 1000}
+        return self.api("runs/search", body).get("runs", [])
+
+
+@pytest.fixture(scope="module")
+def setup() -> Iterator[Setup]:
+    base = Path("/tmp") / f"bnso_{secrets.token_hex(3)}"  # short (Ray's socket paths), and open to PostgreSQL's user
+    cluster = NetnsCluster(workers=2, base_dir=base, head_cpus=0, worker_cpus=1)
+    os.environ[USERNAME_ENV], os.environ[PASSWORD_ENV] = USER, PASSWORD  # for the server's start only
+    server = TrackingServer(base / "tracking", host=cluster.head.ip, port=5000,
+                            netns=cluster.head.netns)
+    try:
+        with cluster:
+            url = server.start()
+            os.environ.pop(USERNAME_ENV), os.environ.pop(PASSWORD_ENV)
+            yield Setup(cluster, url)
+    finally:
+        os.environ.pop(USERNAME_ENV, None), os.environ.pop(PASSWORD_ENV, None)
+        server.stop()
+        shutil.rmtree(base, ignore_errors=True)
+
+
+def _sweep_args(setup: Setup, sweep_dir: Path, jobs: str) -> list[str]:
+    return [str(BNASH), "evaluate", "--multirun", "+sweep=smoke", f"hydra.launcher.address={setup.cluster.address}",
+            "hydra.launcher.num_cpus_per_job=1", f"hydra.sweep.dir={sweep_dir}", f"tracking.root={setup.url}",
+            "tracking.experiment=scale-out", "agent.kind=policy", "partner.policy=stay", f"agent.policy={jobs}",
+            "seeds=[0],[1]", "episodes_per_seed=10", "env.horizon_steps=400"]
+
+
+def test_token_file_is_private(setup: Setup) -> None:
+    assert setup.cluster.token_file.stat().st_mode & 0o777 == 0o600
+
+
+def test_driver_without_the_token_is_refused(setup: Setup, tmp_path: Path) -> None:
+    """No token, then a wrong one: the sweep ends in one line naming where the token is expected."""
+    wrong = tmp_path / "wrong_token"
+    wrong.write_text("0" * 64)
+    wrong.chmod(0o600)
+    for token_path in (str(tmp_path / "missing"), str(wrong)):
+        done = setup.in_head(_sweep_args(setup, tmp_path / "sweep", "random"), setup.env(RAY_AUTH_TOKEN_PATH=token_path),
+                             timeout_s=180)
+        assert done.returncode != 0
+        last = done.stderr.strip().splitlines()[-1]
+        assert "Ray" in last and token_path in last, done.stderr[-2000:]
+        assert ("does not match" in last) == (token_path == str(wrong)), last
+
+
+def test_node_with_a_wrong_token_cannot_join(setup: Setup, tmp_path: Path) -> None:
+    wrong = tmp_path / "wrong_token"
+    wrong.write_text("1" * 64)
+    wrong.chmod(0o600)
+    env = setup.env(RAY_AUTH_TOKEN_PATH=str(wrong), NUM_CPUS="1", RAY_TEMP_DIR=str(tmp_path / "ray"),
+                    RAY=str(Path(sys.executable).with_name("ray")))
+    worker = setup.cluster.nodes[1]  # its namespace; a second raylet there uses other ports
+    env |= {"NODE_MANAGER_PORT": "7380", "OBJECT_MANAGER_PORT": "7381", "RUNTIME_ENV_AGENT_PORT": "7382",
+            "DASHBOARD_AGENT_GRPC_PORT": "7383", "DASHBOARD_AGENT_LISTEN_PORT": "7384", "METRICS_EXPORT_PORT": "7385",
+            "MIN_WORKER_PORT": "11002", "MAX_WORKER_PORT": "11099"}
+    done = subprocess.run(setup.cluster.in_netns(worker, [str(REPO / "launchers/cluster/start_worker.sh"),
+                                                          setup.cluster.address]),
+                          env=env, capture_output=True, text=True, timeout=180)
+    assert done.returncode != 0
+    assert "refused this node's Ray token" in done.stderr
+    assert setup.cluster.alive_nodes() == len(setup.cluster.nodes)
+
+
+def test_tracking_server_refuses_a_client_without_credentials(setup: Setup, tmp_path: Path) -> None:
+    command = [str(BNASH), "evaluate", "agent.kind=policy", "agent.policy=random", "partner.policy=stay", "seeds=[0]",
+               "episodes_per_seed=2", "env.horizon_steps=20", f"tracking.root={setup.url}", f"output_dir={tmp_path}"]
+    wrong = "wrong-" + secrets.token_hex(8)
+    for env, expected in ((setup.env(**{PASSWORD_ENV: wrong}), "refused the credentials"),
+                          (setup.env(**{USERNAME_ENV: None, PASSWORD_ENV: None}), "asks for credentials")):
+        done = subprocess.run(command, env=env, cwd=tmp_path, capture_output=True, text=True, timeout=180)
+        assert done.returncode != 0
+        last = done.stderr.strip().splitlines()[-1]
+        assert expected in last and setup.url in last, last
+        assert wrong not in done.stdout + done.stderr  # the password is never printed
+
+
+def test_sweep_survives_a_lost_node(setup: Setup, tmp_path: Path) -> None:
+    """6 jobs on 2 worker nodes, one node's raylet SIGKILLed while both run a job: every job ends
+    FINISHED exactly once, under one parent run, none left RUNNING; the workers see none of the
+    checkout, so the jobs ran on shipped code, models and data."""
+    jobs = "ppo_sp,ppo_noop0.5,ppo_noop0.75"
+    driver = subprocess.Popen(setup.cluster.in_netns(setup.cluster.head, _sweep_args(setup, tmp_path / "sweep", jobs)),
+                              env=setup.env(), cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    killed = None
+    deadline = time.monotonic() + 600
+    try:
+        while killed is None and time.monotonic() < deadline and driver.poll() is None:
+            time.sleep(1.0)
+            try:
+                statuses = [r["info"]["status"] for r in setup.runs("scale-out", "tags.kind = 'evaluate'")]
+            except OSError:
+                continue  # the experiment does not exist yet
+            # Both worker nodes busy (the head takes no jobs): the one killed has a job in flight.
+            if "FINISHED" in statuses and statuses.count("RUNNING") == 2:
+                killed = setup.cluster.kill_node(setup.cluster.nodes[2])
+        output, _ = driver.communicate(timeout=max(deadline - time.monotonic(), 1))
+    finally:
+        if driver.poll() is None:
+            driver.kill()
+    assert killed is not None, f"the sweep ended before a node could be killed mid-way:\n{output[-3000:]}"
+    assert driver.returncode == 0, output[-4000:]
+    parents = setup.runs("scale-out", "tags.kind = 'sweep'")
+    assert len(parents) == 1 and parents[0]["info"]["status"] == "FINISHED"
+    children = setup.runs("scale-out", f"tags.`mlflow.parentRunId` = '{parents[0]['info']['run_id']}'")
+    keys = [next(t["value"] for t in r["data"]["tags"] if t["key"] == "sweep_job_key") for r in children]
+    assert len(keys) == 6 and len(set(keys)) == 6, keys  # every job once: no duplicate, none lost
+    assert {r["info"]["status"] for r in children} == {"FINISHED"}
+    # The job in flight on the killed node was re-run on the other one, in the same run (attempt 2).
+    attempts = [next((t["value"] for t in r["data"]["tags"] if t["key"] == "bnash.attempt"), "1") for r in children]
+    assert "2" in attempts, (attempts, output[-3000:])
