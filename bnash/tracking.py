@@ -50,6 +50,9 @@ _AUTH_TIMEOUT_S = 30.0  # its first password check is a slow hash, slower still 
 _HEALTH_TIMEOUT_S = 5.0  # a tracking server that does not answer /health in this time is taken as down
 _MAX_SEARCH = 50_000  # MLflow's largest page of a search
 _ready: set[str] = set()  # tracking URIs this process has created (if needed) and healed
+_servers_checked: set[str] = set()  # tracking servers that answered this process, with its credentials
+_experiment_ids: dict[tuple[str, str], str] = {}  # (tracking URI, experiment name) -> id, found or made here
+COMMIT_ENV = "BNASH_GIT_COMMIT"  # the driver's commit, for jobs whose shipped copy of the code has no .git
 
 
 def _is_server(root: str | Path) -> bool:
@@ -106,7 +109,9 @@ def check_root(root: str | Path) -> None:
     (checked in a few seconds, where MLflow's own client would retry for minutes). A database URI
     is refused: bnash logs to a database through a server, which proxies the artifacts too."""
     if _is_server(root):
-        _check_server(str(root))
+        if str(root) not in _servers_checked:  # once a process: a sweep's worker runs many jobs
+            _check_server(str(root))
+            _servers_checked.add(str(root))
         return
     scheme = str(root).partition("://")[0].split("+")[0].lower()
     if "://" in str(root) and scheme in _DATABASE_SCHEMES:
@@ -230,7 +235,9 @@ EXPERIMENT_KIND_TAG, EXPERIMENT_KIND = "mlflow.experimentKind", "custom_model_de
 def experiment_id(name: str, root: str | Path = DEFAULT_ROOT) -> str:
     """The id of experiment ``name``, created with its artifacts under ``<root>/artifacts`` and
     tagged so that the MLflow UI opens on its runs."""
-    configure(root)
+    uri = configure(root)
+    if (uri, name) in _experiment_ids:
+        return _experiment_ids[uri, name]
     client = MlflowClient()
     found = client.get_experiment_by_name(name)
     if found is None:
@@ -242,11 +249,15 @@ def experiment_id(name: str, root: str | Path = DEFAULT_ROOT) -> str:
         assert found is not None
     if found.tags.get(EXPERIMENT_KIND_TAG) != EXPERIMENT_KIND:  # made by an older bnash
         client.set_experiment_tag(found.experiment_id, EXPERIMENT_KIND_TAG, EXPERIMENT_KIND)
-    return str(found.experiment_id)
+    _experiment_ids[uri, name] = str(found.experiment_id)
+    return _experiment_ids[uri, name]
 
 
 def git_commit() -> str:
-    """The project's git commit, with ``-dirty`` if the work tree has changes; ``unknown`` outside git."""
+    """The project's git commit, with ``-dirty`` if the work tree has changes; ``unknown`` outside git.
+    A cluster job's code is a copy without ``.git``: it reports the driver's, from ``BNASH_GIT_COMMIT``."""
+    if os.environ.get(COMMIT_ENV):
+        return os.environ[COMMIT_ENV]
     try:
         sha = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=PROJECT_ROOT, capture_output=True, text=True, check=True

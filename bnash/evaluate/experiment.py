@@ -73,6 +73,9 @@ def check_players(layout: str, players: list[Player], seeds: list[int], episodes
                 raise EvaluationConfigError(f"{player.name}: {err}") from err
 
 
+EPISODES_TIME_METRIC = "eval/episodes_s"  # seconds the pairing's episodes took, without set-up and tracking
+
+
 def _runner(parallel: bool) -> Callable[..., Any] | None:
     return ray_unit_runner() if use_ray(parallel) else None
 
@@ -118,10 +121,13 @@ def evaluate_command(cfg: EvaluateConfig, log: Any = print, job_key: str | None 
     start = time.time()
     with tracking.run(cfg.tracking.experiment, run_name, params=params, root=cfg.tracking.root, tags=tags,
                       parent_run_id=parent_run_id, resume_run_id=earlier.run_id if earlier else None) as run_id:
+        episodes_started = time.perf_counter()
         result = run_pairing(agent, partner, layout, cfg.seeds, cfg.episodes_per_seed, cfg.env.horizon_steps, cfg.parallel,
                              cfg.gif)
+        # The job's own time, apart from its set-up and tracking: what a sweep's overhead is measured against.
+        episodes_s = time.perf_counter() - episodes_started
         files = write_pairing_artifacts(result, Path(cfg.output_dir) / run_id, layout, cfg.gif)
-        log_pairing(run_id, result, files)
+        log_pairing(run_id, result, files, {EPISODES_TIME_METRIC: episodes_s})
     mean, stderr = result.summary()
     log(f"{run_name} on {layout}: sparse return {mean:.1f} ± {stderr:.1f} over {len(cfg.seeds)} seeds"
         f" ({cfg.episodes_per_seed} episodes each), {time.time() - start:.0f} s")

@@ -68,8 +68,8 @@ def write_pairing_artifacts(result: PairingResult, out_dir: Path, layout: str, g
     return files
 
 
-def log_pairing(run_id: str, result: PairingResult, files: list[Path]) -> None:
-    tracking.log_metrics(run_id, pairing_metrics(result), step=0)
+def log_pairing(run_id: str, result: PairingResult, files: list[Path], extra: dict[str, float] | None = None) -> None:
+    tracking.log_metrics(run_id, pairing_metrics(result) | (extra or {}), step=0)
     for f in files:
         tracking.log_artifact(run_id, f)
 

@@ -181,8 +181,11 @@ def ray_session(cfg: RayConfig, torch_threads: int = 1) -> Iterator[None]:
     if cfg.address is not None:
         from bnash.runtime.shipping import job_runtime_env
 
-        # Another node has none of this machine's files: the code and plug-ins travel with the tasks.
-        runtime_env = job_runtime_env(os.getcwd(), env_vars=env_vars)
+        from bnash.tracking import COMMIT_ENV, git_commit
+
+        # Another node has none of this machine's files: the code and plug-ins travel with the tasks
+        # (and the commit they are, which their copy, without .git, cannot tell).
+        runtime_env = job_runtime_env(os.getcwd(), env_vars=env_vars | {COMMIT_ENV: git_commit()})
         connect_ray(cfg.address, include_dashboard=False, runtime_env=runtime_env, log_to_driver=True)
         try:
             yield

@@ -152,10 +152,10 @@ def job_runtime_env(working_dir: str | Path, extra_py_modules: Sequence[str] = (
             relative_path.append(str(folder.relative_to(work)) if folder != work else ".")
         else:
             py_modules += [str(p) for p in sorted(folder.iterdir()) if _is_module(p)]
-    for module in extra_py_modules:
-        path = Path(module).resolve()
+    for extra in extra_py_modules:
+        path = Path(extra).resolve()
         if not path.exists():
-            raise ShippingError(f"py_modules entry {module!r} does not exist")
+            raise ShippingError(f"py_modules entry {extra!r} does not exist")
         py_modules.append(str(path))
     variables = dict(env_vars or {})
     if relative_path:

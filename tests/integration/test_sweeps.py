@@ -215,12 +215,14 @@ def test_a_sweep_killed_partway_is_finished_under_the_same_parent_by_skip_finish
         by_block.setdefault(r.data.params["config.partner.params.block"], []).append(r.info.status)
     assert by_block["False"] == ["FINISHED"], by_block  # the finished job was skipped, not run again
     # The killed job's run: closed FAILED by the SIGTERM of the watchdog that ended its worker, or
-    # healed to KILLED by the re-run if the worker died without a chance to close it; then rerun.
-    (killed,) = [r for r in jobs_runs if r.data.params["config.partner.params.block"] == "True" and r.info.run_id in first]
-    assert killed.info.status in ("FAILED", "KILLED")
+    # healed to KILLED by the re-run if the worker died without a chance to close it; then continued
+    # by the re-run (the job's key under the same parent), so the job has one run, FINISHED.
+    (killed,) = [r for r in jobs_runs if r.data.params["config.partner.params.block"] == "True"]
+    assert killed.info.run_id in first and first[killed.info.run_id].info.status in ("RUNNING", "FAILED", "KILLED")
     assert "terminated by signal" in killed.data.tags.get(tracking.END_REASON_TAG, "") or (
         "ended without closing it" in killed.data.tags.get(tracking.HEALED_TAG, ""))
-    assert sorted(by_block["True"]) == sorted(["FINISHED", killed.info.status]), by_block
+    assert by_block["True"] == ["FINISHED"], by_block
+    assert killed.data.tags.get("bnash.attempt") == "2"
     done = next(r for r in first.values() if r.info.status == "FINISHED")
     assert client.get_run(done.info.run_id).info.end_time == done.info.end_time
     # The re-run's table has both jobs, the skipped one as the run the first attempt finished.

@@ -14,9 +14,11 @@ annotations.
 """
 
 import copy
+import json
 import logging
 import os
 import sys
+import time
 import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -33,6 +35,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 log = logging.getLogger(__name__)
 
 _FORWARDED_PREFIX = "BNASH_"
+TIMINGS_FILE = "launcher_timings.json"  # in the sweep folder: each job's submission and return times
 
 
 @dataclass
@@ -178,6 +181,7 @@ class BnashRayLauncher(Launcher):
         self.ship_code = address is not None if ship_code is None else ship_code
         self.working_dir = working_dir
         self.py_modules = [str(m) for m in (py_modules or [])]
+        self.milestones: dict[str, float] = {}  # when the launch reached each of its steps (time.time())
         self.config: DictConfig | None = None
         self.task_function: TaskFunction | None = None
         self.hydra_context: HydraContext | None = None
@@ -200,30 +204,32 @@ class BnashRayLauncher(Launcher):
         problem = self.problem()
         if problem:
             sys.exit(f"hydra.launcher: {problem}")
+        self.milestones["launch_s"] = time.time()
         # Made absolute here, in the driver: a relative sweep dir would otherwise be taken relative
         # to the folder of each worker, which on another node is wherever its `ray start` ran.
         sweep_dir = os.path.abspath(str(self.config.hydra.sweep.dir))
-        sweep_configs = []
-        for offset, overrides in enumerate(job_overrides):
-            idx = initial_job_idx + offset
-            sweep_config = self.hydra_context.config_loader.load_sweep_config(self.config, list(overrides))
-            with open_dict(sweep_config):
-                sweep_config.hydra.job.id = idx
-                sweep_config.hydra.job.num = idx
-                sweep_config.hydra.sweep.dir = sweep_dir
-            sweep_configs.append(sweep_config)
-
         stop_ray = self._init_ray()
+        self.milestones["ray_ready_s"] = time.time()
         try:
             resources = ray.cluster_resources()
             log.info(
-                f"Launching {len(sweep_configs)} jobs on Ray ({resources.get('CPU', 0):g} CPUs in "
+                f"Launching {len(job_overrides)} jobs on Ray ({resources.get('CPU', 0):g} CPUs in "
                 f"{sum(node['Alive'] for node in ray.nodes())} node(s), {self.num_cpus_per_job:g} CPU(s) a job)"
             )
-            return self._run_all(sweep_configs)
+            return self._run_all([list(o) for o in job_overrides], initial_job_idx, sweep_dir)
         finally:
             if stop_ray is not None:
                 stop_ray()
+
+    def _sweep_config(self, overrides: list[str], idx: int, sweep_dir: str) -> DictConfig:
+        """Job ``idx``'s composed config, as BasicLauncher composes it."""
+        assert self.config is not None and self.hydra_context is not None
+        sweep_config = self.hydra_context.config_loader.load_sweep_config(self.config, overrides)
+        with open_dict(sweep_config):
+            sweep_config.hydra.job.id = idx
+            sweep_config.hydra.job.num = idx
+            sweep_config.hydra.sweep.dir = sweep_dir
+        return sweep_config
 
     def problem(self) -> str | None:
         """What in these settings would keep the jobs from running (on a local Ray, they would wait
@@ -283,8 +289,13 @@ class BnashRayLauncher(Launcher):
 
         return start_local_ray(self.num_cpus, self.temp_dir, log_to_driver=True).stop
 
-    def _run_all(self, sweep_configs: list[DictConfig]) -> list[JobReturn]:
-        """Submit the jobs (at most max_concurrent in flight) and collect them as they finish."""
+    def _run_all(self, job_overrides: list[list[str]], initial_job_idx: int, sweep_dir: str) -> list[JobReturn]:
+        """Submit the jobs (at most max_concurrent in flight) and collect them as they finish.
+
+        Each job's config is composed when it is submitted, not all before the first: composing is
+        the driver's slowest step per job (a Hydra composition of the whole defaults tree), and
+        composing 1,000 up front would hold back the first job by minutes.
+        """
         import ray
 
         assert self.hydra_context is not None and self.task_function is not None
@@ -296,27 +307,44 @@ class BnashRayLauncher(Launcher):
         remote_job = ray.remote(**options)(_execute_job)
         if self.ship_code:
             self._check_nodes()
+            self.milestones["nodes_checked_s"] = time.time()
         # Shared by every job: put once in the object store instead of once per task.
         context_ref = ray.put(self.hydra_context)
         task_ref = ray.put(self.task_function)
         state_ref = ray.put(Singleton.get_state())
         job_context_ref = ray.put(job_context)
 
-        results: list[JobReturn | None] = [None] * len(sweep_configs)
-        limit = self.max_concurrent or len(sweep_configs)
+        count = len(job_overrides)
+        results: list[JobReturn | None] = [None] * count
+        configs: dict[int, DictConfig] = {}  # of the jobs in flight, for their failure reports
+        limit = self.max_concurrent or count
         pending: dict[Any, int] = {}
+        timings: list[dict[str, float]] = [{} for _ in range(count)]
         next_job = 0
-        while next_job < len(sweep_configs) or pending:
-            while next_job < len(sweep_configs) and len(pending) < limit:
-                config = sweep_configs[next_job]
+        while next_job < count or pending:
+            while next_job < count and len(pending) < limit:
+                composed_s = time.time()
+                config = configs[next_job] = self._sweep_config(job_overrides[next_job], initial_job_idx + next_job,
+                                                                sweep_dir)
                 log.info(f"\t#{config.hydra.job.num} : {' '.join(filter_overrides(config.hydra.overrides.task))}")
                 pending[remote_job.remote(context_ref, task_ref, config, state_ref, job_context_ref)] = next_job
+                timings[next_job] = {"job": int(config.hydra.job.num), "compose_s": time.time() - composed_s,
+                                     "submitted_s": time.time()}
                 next_job += 1
             done, _ = ray.wait(list(pending), num_returns=1)
             for ref in done:
                 position = pending.pop(ref)
-                results[position] = self._collect(ref, sweep_configs[position])
+                results[position] = self._collect(ref, configs.pop(position))
+                timings[position]["returned_s"] = time.time()
+        self._write_timings(timings)
         return [r for r in results if r is not None]
+
+    def _write_timings(self, timings: list[dict[str, float]]) -> None:
+        """Each job's submission and return times, with the launch's own milestones, in the sweep
+        folder (``launcher_timings.json``): where a sweep's start-up and per-job overhead go."""
+        assert self.config is not None
+        path = Path(str(self.config.hydra.sweep.dir)) / TIMINGS_FILE
+        path.write_text(json.dumps({"milestones": self.milestones, "jobs": timings}, indent=0))
 
     def _shipped_code(self) -> dict[str, Any] | None:
         """The job-level runtime_env that ships the code and plug-ins (None without ``ship_code``)."""
@@ -340,6 +368,9 @@ class BnashRayLauncher(Launcher):
         if not self.ship_code:
             return env_vars, JobContext(secrets=secrets_from_env())
         env_vars.pop(DATA_ENV, None)  # the driver's data folder: each node gets its own copy instead
+        from bnash import tracking
+
+        env_vars[tracking.COMMIT_ENV] = tracking.git_commit()  # the shipped copy has no .git to ask
         data = DataBundle.pack(os.environ.get(DATA_ENV) or "data")
         return env_vars, JobContext(secrets=secrets_from_env(), data=data, shipped=True)
 
@@ -358,7 +389,8 @@ class BnashRayLauncher(Launcher):
                 probe.options(scheduling_strategy=NodeAffinitySchedulingStrategy(n["NodeID"], soft=False)).remote()
                 for n in nodes}
         try:
-            check_versions(node_versions(), {node: ray.get(ref) for node, ref in refs.items()})
+            found: dict[str, dict[str, str]] = {node: ray.get(ref) for node, ref in refs.items()}
+            check_versions(node_versions(), found)
         except ShippingError as err:
             sys.exit(f"hydra.launcher: {err}")
 
