@@ -8,10 +8,12 @@ Needs root and ``ip netns``, as CI has; elsewhere the module is skipped, saying 
 from __future__ import annotations
 
 import base64
+import contextlib
 import json
 import os
 import secrets
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -177,6 +179,42 @@ def test_sweep_survives_a_lost_node(setup: Setup, tmp_path: Path) -> None:
     keys = [next(t["value"] for t in r["data"]["tags"] if t["key"] == "sweep_job_key") for r in children]
     assert len(keys) == 6 and len(set(keys)) == 6, keys  # every job once: no duplicate, none lost
     assert {r["info"]["status"] for r in children} == {"FINISHED"}
-    # The job in flight on the killed node was re-run on the other one, in the same run (attempt 2).
+    # Ray re-ran the job that was in flight on the killed node. Its worker may outlive its raylet by
+    # a moment and finish the job first: the re-run then finds that run FINISHED and skips it;
+    # otherwise it continues the run (attempt 2). Either way the job has one run.
+    assert "will be retried" in output, output[-3000:]
     attempts = [next((t["value"] for t in r["data"]["tags"] if t["key"] == "bnash.attempt"), "1") for r in children]
-    assert "2" in attempts, (attempts, output[-3000:])
+    assert "2" in attempts or "an earlier attempt's run" in output, (attempts, output[-3000:])
+
+
+def test_a_node_of_another_bnash_version_is_refused(setup: Setup, tmp_path: Path) -> None:
+    """A node whose installed bnash is another version (its metadata first on the node's path):
+    the sweep stops before any job, naming the node and both versions."""
+    from bnash.runtime.shipping import node_versions
+
+    other = tmp_path / "other_install"
+    (other / "bnash-0.0.1.dist-info").mkdir(parents=True)
+    (other / "bnash-0.0.1.dist-info" / "METADATA").write_text("Metadata-Version: 2.1\nName: bnash\nVersion: 0.0.1\n")
+    temp = Path("/tmp") / f"bnso_v{secrets.token_hex(2)}"  # short: Ray's socket paths
+    env = setup.env(NUM_CPUS="1", RAY_TEMP_DIR=str(temp), RAY=str(Path(sys.executable).with_name("ray")),
+                    PYTHONPATH=str(other), NODE_IP=setup.cluster.nodes[1].ip)
+    env |= {"NODE_MANAGER_PORT": "7390", "OBJECT_MANAGER_PORT": "7391", "RUNTIME_ENV_AGENT_PORT": "7392",
+            "DASHBOARD_AGENT_GRPC_PORT": "7393", "DASHBOARD_AGENT_LISTEN_PORT": "7394", "METRICS_EXPORT_PORT": "7395",
+            "MIN_WORKER_PORT": "11102", "MAX_WORKER_PORT": "11199"}
+    node = setup.cluster.nodes[1]
+    joined = subprocess.run(setup.cluster.in_netns(node, [str(REPO / "launchers/cluster/start_worker.sh"),
+                                                          setup.cluster.address]),
+                            env=env, capture_output=True, text=True, timeout=180)
+    assert joined.returncode == 0, joined.stderr[-2000:]
+    before = len(setup.runs("scale-out", "tags.kind = 'evaluate'"))
+    try:
+        done = setup.in_head(_sweep_args(setup, tmp_path / "sweep", "random"), setup.env(), timeout_s=600)
+        assert done.returncode != 0
+        last = done.stderr.strip().splitlines()[-1]
+        assert "bnash 0.0.1" in last and f"bnash {node_versions()['bnash']}" in last and node.ip in last, last
+        assert len(setup.runs("scale-out", "tags.kind = 'evaluate'")) == before  # no job ran
+    finally:
+        for pid in setup.cluster.pids_under(temp):
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+        shutil.rmtree(temp, ignore_errors=True)
