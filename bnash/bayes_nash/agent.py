@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from bnash.bayes_nash.hmm import BeliefTracker, TypeHMM
+from bnash.bayes_nash.hmm import BatchBeliefTracker, TypeHMM
 from bnash.bayes_nash.planner import (
     EQUILIBRIUM_MODES,
     LEAF_VALUES,
@@ -46,6 +46,7 @@ from bnash.bayes_nash.planner import (
     PlanSettings,
     TypeSelection,
     decide,
+    decide_batch,
 )
 from bnash.bayes_nash.types import PartnerType
 from bnash.env.state import BatchState
@@ -62,6 +63,16 @@ class Ablation(StrEnum):
 
 
 ABLATIONS = tuple(a.value for a in Ablation)
+
+
+class Planning(StrEnum):
+    """How the games of a batch that need a plan at a step are planned."""
+
+    batched = "batched"  # all in one decide_batch call, each game from its own random stream
+    per_game = "per_game"  # the first waves' path: one decide call per game, all from the caller's generator
+
+
+PLANNINGS = tuple(p.value for p in Planning)
 
 
 @dataclass
@@ -81,12 +92,14 @@ class BayesNashSettings:
     type_selection: TypeSelection = TypeSelection.argmax  # argmax: the most likely type (the paper); expected: the belief
     ablation: Ablation = Ablation.none  # none, k1 (no game), best_response (no equilibria), oracle (belief = true_type)
     true_type: str | None = None  # the partner's real type, if it is one: for oracle and the belief's accuracy
+    planning: Planning = Planning.batched  # batched: one call for the batch, per-game streams; per_game: the first waves' loop
 
     def check(self) -> None:
         """Raise ValueError naming any value outside its range."""
         for name, value, allowed in (("leaf_value", self.leaf_value, LEAF_VALUES),
                                      ("type_selection", self.type_selection, TYPE_SELECTIONS),
-                                     ("ablation", self.ablation, ABLATIONS)):
+                                     ("ablation", self.ablation, ABLATIONS),
+                                     ("planning", self.planning, PLANNINGS)):
             if value not in allowed:
                 raise ValueError(f"{name} must be one of {list(allowed)}, got {value!r}")
         if not 0.0 <= self.leaf_discount <= 1.0:
@@ -112,9 +125,11 @@ class BayesNashSettings:
 
 @dataclass
 class _GameRecord:
-    """What the agent remembers of one game in the batch during an episode."""
+    """What the agent remembers of one game in the batch during an episode (its belief lives in
+    the agent's :class:`~bnash.bayes_nash.hmm.BatchBeliefTracker`)."""
 
-    tracker: BeliefTracker
+    stream: np.random.Generator | None = None  # the game's own random stream (planning="batched")
+    last_timestep: int = -1  # the timestep the agent last acted on in this game (-1: not yet)
     plan: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.int64))
     chosen_types: list[int] = field(default_factory=list)
     num_equilibria: list[int] = field(default_factory=list)
@@ -128,8 +143,26 @@ class _GameRecord:
     decision_s: list[float] = field(default_factory=list)
 
 
+def game_streams(rng: np.random.Generator, num_games: int) -> list[np.random.Generator]:
+    """``num_games`` independent generators spawned from ``rng``'s seed sequence
+    (``SeedSequence.spawn``): a function of ``rng``'s seed and how many it has spawned so far,
+    not of its draws. A generator without a seed sequence seeds them from one draw of its own."""
+    try:
+        return list(rng.spawn(num_games))
+    except TypeError:  # a bit generator built from a raw state has no seed sequence to spawn from
+        seed = np.random.SeedSequence(int(rng.integers(2**63)))
+        return [np.random.default_rng(child) for child in seed.spawn(num_games)]
+
+
 class BayesNashAgent(Policy):
     """The robot of the paper. Its types' policies must be trained for the layout it plays.
+
+    With ``planning="batched"`` (the default) the games of a batch that need a plan at a step are
+    planned in one :func:`~bnash.bayes_nash.planner.decide_batch` call, each game from its own
+    stream spawned from the generator of the first :meth:`act` after :meth:`reset`; so a game's
+    plans do not depend on the other games of the batch. Games may be at different timesteps, and
+    a game whose timestep goes back (its slot started a new episode) starts again from the prior
+    with no plan; a game whose timestep jumps ahead drops its open-loop plan and replans.
 
     Args:
         types: the type set (at least one).
@@ -178,6 +211,13 @@ class BayesNashAgent(Policy):
         self.layout_name = layout_name
         self.name = name
         self._games: list[_GameRecord] = []
+        self._beliefs: BatchBeliefTracker | None = None
+
+    def sibling(self) -> BayesNashAgent:
+        """A fresh agent with the same settings that shares this one's type policies (history-free,
+        so sharing is safe), so that :func:`act_together` can plan both agents' games in one call."""
+        assert self.layout_name is not None  # set from the constructor's layout_name
+        return BayesNashAgent(self.types, self.settings, self.layout_name, self.name, self.horizon_steps)
 
     @property
     def type_names(self) -> list[str]:
@@ -185,6 +225,7 @@ class BayesNashAgent(Policy):
 
     def reset(self) -> None:
         self._games = []
+        self._beliefs = None
         for t in self.types:
             t.robot.reset()
             t.human.reset()
@@ -193,48 +234,94 @@ class BayesNashAgent(Policy):
         if len(self._games) != num_games:
             if self._games:
                 raise ValueError(f"the agent tracks {len(self._games)} games; call reset() before playing {num_games}")
-            self._games = [_GameRecord(BeliefTracker(self.hmm)) for _ in range(num_games)]
+            self._games = [_GameRecord() for _ in range(num_games)]
+            self._beliefs = BatchBeliefTracker(self.hmm, num_games)
         return self._games
+
+    def _tracker(self) -> BatchBeliefTracker:
+        if self._beliefs is None:
+            raise ValueError("the agent has seen no game yet: act or observe first")
+        return self._beliefs
 
     def beliefs(self) -> np.ndarray:
         """``(B, T)`` the current belief over types in each game."""
-        return np.stack([g.tracker.belief for g in self._games])
+        return self._tracker().belief
+
+    def planning_beliefs(self) -> np.ndarray:
+        """``(B, T)`` the beliefs the planner uses: the filter's, or one-hot on ``true_type`` (oracle)."""
+        beliefs = self._tracker().belief
+        if self.settings.ablation == "oracle":
+            assert self._true is not None
+            return np.tile(np.eye(len(self.types))[self._true], (beliefs.shape[0], 1))
+        return beliefs
 
     def action_probs(self, state: BatchState, seat: int) -> np.ndarray:
         """``(B, 6)`` the robot distribution of the type :meth:`act` plans with, per game: the most
-        likely one under :meth:`planning_belief` (``true_type`` with ``ablation=oracle``). A summary,
+        likely one under :meth:`planning_beliefs` (``true_type`` with ``ablation=oracle``). A summary,
         not what :meth:`act` plays (it plans)."""
-        records = self._records(state.num_games)
+        self._records(state.num_games)
+        planned = np.argmax(self.planning_beliefs(), axis=1)
         out = np.empty((state.num_games, 6))
-        for b, rec in enumerate(records):
-            planned = int(np.argmax(self.planning_belief(rec)))
-            out[b] = self.types[planned].robot.action_probs(state.select(b), seat)[0]
+        for theta in np.unique(planned):
+            games = np.flatnonzero(planned == theta)
+            out[games] = self.types[theta].robot.action_probs(state.select(games), seat)
         return out
 
-    def planning_belief(self, rec: _GameRecord) -> np.ndarray:
-        """The belief the planner uses: the filter's, or one-hot on ``true_type`` (oracle)."""
-        if self.settings.ablation == "oracle":
-            assert self._true is not None
-            return np.eye(len(self.types))[self._true]
-        return rec.tracker.belief
-
     def act(self, state: BatchState, seat: int, rng: np.random.Generator) -> np.ndarray:
+        if self.settings.planning == Planning.per_game:
+            return self._act_per_game(state, seat, rng)
+        return act_together([self], [state], [seat], [rng])[0]
+
+    def _begin_step(self, state: BatchState, rng: np.random.Generator) -> list[int]:
+        """Start a step of :meth:`act` (batched): give the games their streams, start again the games
+        whose timestep went back, drop the plans of games that skipped steps. Returns the games that
+        need a plan."""
         records = self._records(state.num_games)
+        if records[0].stream is None:
+            for rec, stream in zip(records, game_streams(rng, len(records)), strict=True):
+                rec.stream = stream
+        timesteps = state.timestep.astype(np.int64)
+        last = np.array([rec.last_timestep for rec in records])
+        restarted = np.flatnonzero((last >= 0) & (timesteps <= last))
+        if restarted.size:
+            self._tracker().reset_games(restarted)
+            for b in restarted:
+                records[b] = _GameRecord(stream=records[b].stream)
+        for b in np.flatnonzero((last >= 0) & (timesteps > last + 1)):
+            records[b].plan = records[b].plan[:0]
+        return [b for b, rec in enumerate(records) if rec.plan.size == 0]
+
+    def _take_decisions(self, games: Sequence[int], decisions: Sequence[Decision], seconds_each: float) -> None:
+        for b, decision in zip(games, decisions, strict=True):
+            rec = self._games[b]
+            rec.decision_s.append(seconds_each)
+            self._record_decision(rec, decision)
+            rec.plan = decision.robot_sequence[: self.settings.replan_every]
+
+    def _play_plans(self, state: BatchState) -> np.ndarray:
+        """Each game's next planned action, with the type it was planned for logged."""
         actions = np.empty(state.num_games, dtype=np.int64)
-        s = self.settings
-        for b, rec in enumerate(records):
-            belief = self.planning_belief(rec)
-            if rec.plan.size == 0:
-                start = time.perf_counter()
-                game = state.select(b)
-                steps_left = self.horizon_steps - int(game.timestep[0])
-                decision = decide(game, seat, self._pairs, belief, self.plan_settings, rng, steps_left, s.type_selection)
-                rec.decision_s.append(time.perf_counter() - start)
-                self._record_decision(rec, decision)
-                rec.plan = decision.robot_sequence[: s.replan_every]
-            rec.chosen_types.append(int(np.argmax(belief)))
+        chosen = np.argmax(self.planning_beliefs(), axis=1)
+        for b, rec in enumerate(self._games):
+            rec.chosen_types.append(int(chosen[b]))
+            rec.last_timestep = int(state.timestep[b])
             actions[b], rec.plan = rec.plan[0], rec.plan[1:]
         return actions
+
+    def _act_per_game(self, state: BatchState, seat: int, rng: np.random.Generator) -> np.ndarray:
+        """The first waves' :meth:`act`: one :func:`decide` per game, every game drawing from ``rng``
+        (kept to measure against, and to reproduce their numbers)."""
+        records = self._records(state.num_games)
+        beliefs = self.planning_beliefs()
+        s = self.settings
+        for b, rec in enumerate(records):
+            if rec.plan.size == 0:
+                start = time.perf_counter()
+                steps_left = self.horizon_steps - int(state.timestep[b])
+                decision = decide(state.select(b), seat, self._pairs, beliefs[b], self.plan_settings, rng, steps_left,
+                                  s.type_selection)
+                self._take_decisions([b], [decision], time.perf_counter() - start)
+        return self._play_plans(state)
 
     @staticmethod
     def _record_decision(rec: _GameRecord, decision: Decision) -> None:
@@ -248,23 +335,26 @@ class BayesNashAgent(Policy):
         rec.distinct_sequences.append(decision.stats.distinct_robot_sequences)
 
     def observe(self, state: BatchState, joint_actions: np.ndarray, seat: int) -> None:
-        """Update each game's belief with the human's action (seat ``1 - seat``) taken from ``state``."""
-        records = self._records(state.num_games)
+        """Update every game's belief with the human's action (seat ``1 - seat``) taken from
+        ``state``, in one vectorised filter step."""
+        self._records(state.num_games)
         human_seat = 1 - seat
         probs = np.stack([t.human.action_probs(state, human_seat) for t in self.types], axis=1)  # (B, T, 6)
-        for b, rec in enumerate(records):
-            rec.tracker.update(probs[b], int(joint_actions[b, human_seat]))
+        self._tracker().update(probs, np.asarray(joint_actions)[:, human_seat].astype(np.int64))
 
     def diagnostics(self, game: int = 0) -> dict[str, Any]:
-        """The episode's diagnostics for one game of the batch."""
+        """The episode's diagnostics for one game of the batch (since its last start, see the class
+        docstring). With ``planning="batched"`` a decision's time is its batch call's time shared
+        equally among the games planned in it."""
         rec = self._games[game]
+        trace = self._tracker().trace(game)
         chosen = np.bincount(np.asarray(rec.chosen_types, dtype=np.int64), minlength=len(self.types))
         steps = max(1, len(rec.chosen_types))
         decision_ms = np.asarray(rec.decision_s) * 1e3
         decisions = max(1, rec.decisions)
         accuracy: dict[str, Any] = {}
         if self._true is not None:
-            top = rec.tracker.trace[1:].argmax(axis=1) == self._true  # after each observed step
+            top = trace[1:].argmax(axis=1) == self._true  # after each observed step
             accuracy = {"true_type_top_share": float(top.mean()) if top.size else 0.0,
                         "true_type_first_top_step": int(np.argmax(top)) if top.any() else -1}
         return accuracy | {
@@ -273,7 +363,7 @@ class BayesNashAgent(Policy):
             "mean_payoff_spread": float(np.mean(rec.spreads)) if rec.spreads else 0.0,
             "mean_distinct_robot_sequences": float(np.mean(rec.distinct_sequences)) if rec.distinct_sequences else 0.0,
             "type_names": self.type_names,
-            "belief_trace": rec.tracker.trace,
+            "belief_trace": trace,
             "chosen_type_share": {n: float(c) / steps for n, c in zip(self.type_names, chosen, strict=True)},
             "mean_num_equilibria": float(np.mean(rec.num_equilibria)) if rec.num_equilibria else 0.0,
             "mean_num_pareto": float(np.mean(rec.num_pareto)) if rec.num_pareto else 0.0,
@@ -282,3 +372,45 @@ class BayesNashAgent(Policy):
             "decision_ms_mean": float(decision_ms.mean()) if decision_ms.size else 0.0,
             "decision_ms_median": float(np.median(decision_ms)) if decision_ms.size else 0.0,
         }
+
+
+def act_together(agents: Sequence[BayesNashAgent], states: Sequence[BatchState], seats: Sequence[int],
+                 rngs: Sequence[np.random.Generator]) -> list[np.ndarray]:
+    """:meth:`BayesNashAgent.act` of several batched agents, agent a on ``states[a]`` in seat
+    ``seats[a]`` with generator ``rngs[a]``: the games of agents that share their type policies
+    (:meth:`BayesNashAgent.sibling`), plan settings and seat are planned in one
+    :func:`~bnash.bayes_nash.planner.decide_batch` call. Each game draws from its own stream, so
+    every agent acts as it would alone. ``bnash play``'s workers plan their live games this way.
+
+    Returns:
+        Each agent's ``(B_a,)`` actions.
+    """
+    if not len(agents) == len(states) == len(seats) == len(rngs):
+        raise ValueError(f"act_together: {len(agents)} agents need as many states, seats and generators,"
+                         f" got {len(states)}, {len(seats)} and {len(rngs)}")
+    groups: dict[tuple[Any, ...], list[tuple[int, list[int]]]] = {}
+    for a, (agent, state, rng) in enumerate(zip(agents, states, rngs, strict=True)):
+        if agent.settings.planning != Planning.batched:
+            raise ValueError(f"act_together plans batched agents only; agent {agent.name!r} has planning="
+                             f"{agent.settings.planning}")
+        need = agent._begin_step(state, rng)
+        if need:
+            key = (tuple(id(p) for pair in agent._pairs for p in pair), agent.plan_settings,
+                   agent.settings.type_selection, int(seats[a]), agent.horizon_steps)
+            groups.setdefault(key, []).append((a, need))
+    for members in groups.values():
+        first = agents[members[0][0]]
+        start = time.perf_counter()
+        picked = [states[a].select(np.asarray(need)) for a, need in members]
+        batch = picked[0] if len(picked) == 1 else BatchState.concat(picked)
+        beliefs = np.concatenate([agents[a].planning_beliefs()[need] for a, need in members])
+        streams = [agents[a]._games[b].stream for a, need in members for b in need]
+        steps_left = first.horizon_steps - batch.timestep.astype(np.int64)
+        decisions = decide_batch(batch, int(seats[members[0][0]]), first._pairs, beliefs, first.plan_settings,
+                                 [s for s in streams if s is not None], steps_left, first.settings.type_selection)
+        seconds_each = (time.perf_counter() - start) / len(decisions)
+        done = 0
+        for a, need in members:
+            agents[a]._take_decisions(need, decisions[done: done + len(need)], seconds_each)
+            done += len(need)
+    return [agent._play_plans(state) for agent, state in zip(agents, states, strict=True)]

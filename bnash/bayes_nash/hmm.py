@@ -221,3 +221,120 @@ class BeliefTracker:
         b = self._trace[-1]
         positive = b[b > 0.0]
         return float(-(positive * np.log(positive)).sum())
+
+
+# --- the same filter, vectorised over the B games of a batch -------------------------------------
+
+
+def emission_likelihoods_batch(action_probs: ArrayLike, actions: ArrayLike, floor: float) -> FloatArray:
+    """:func:`emission_likelihoods` for B games at once.
+
+    Args:
+        action_probs: ``(B, T, A)``; ``action_probs[b, t]`` is type t's distribution in game b.
+        actions: ``(B,)`` the partner's action in each game, in [0, A).
+        floor: eps in [0, 1].
+
+    Returns:
+        ``(B, T)`` float64 likelihoods ``e[b, t] = (1 - eps) pi_t(a_b) + eps / A``.
+    """
+    probs = np.asarray(action_probs, dtype=np.float64)
+    acts = np.asarray(actions)
+    if probs.ndim != 3 or min(probs.shape) < 1:
+        raise ValueError(f"action_probs must have shape (num_games, num_types, num_actions), got {probs.shape}")
+    num_actions = probs.shape[2]
+    if acts.shape != (probs.shape[0],) or acts.dtype.kind not in "iu":
+        raise ValueError(f"actions must be {probs.shape[0]} integers, got {acts.dtype} {acts.shape}")
+    if acts.size and (acts.min() < 0 or acts.max() >= num_actions):
+        raise ValueError(f"actions must be in [0, {num_actions}), got {acts.tolist()}")
+    if not np.all(np.isfinite(probs)) or np.any(probs < 0.0):
+        raise ValueError("action_probs must be finite and non-negative")
+    sums = probs.sum(axis=2)
+    if not np.allclose(sums, 1.0, rtol=0.0, atol=_DISTRIBUTION_ATOL):
+        raise ValueError(f"each row of action_probs must sum to 1, got row sums {sums[~np.isclose(sums, 1.0)]}")
+    eps = _check_unit_interval("floor", floor)
+    chosen = np.take_along_axis(probs, acts.astype(np.int64)[:, None, None], axis=2)[:, :, 0]
+    return (1.0 - eps) * chosen + eps / num_actions
+
+
+def forward_step_batch(beliefs: ArrayLike, transition: ArrayLike, likelihoods: ArrayLike) -> FloatArray:
+    """:func:`forward_step` (Rabiner 1989, eq. 20, normalised) for each of B games.
+
+    Row b is filtered as ``forward_step(beliefs[b], transition, likelihoods[b])`` would, including
+    the rule for an impossible observation (that row keeps its prediction).
+
+    Args:
+        beliefs: ``(B, T)`` current beliefs, each a distribution over types.
+        transition: ``(T, T)`` row-stochastic type-switching matrix.
+        likelihoods: ``(B, T)`` non-negative likelihoods of each game's observation.
+
+    Returns:
+        ``(B, T)`` float64 posteriors, each summing to 1.
+    """
+    b = np.asarray(beliefs, dtype=np.float64)
+    mat = np.asarray(transition, dtype=np.float64)
+    e = np.asarray(likelihoods, dtype=np.float64)
+    if b.ndim != 2 or mat.shape != (b.shape[1], b.shape[1]) or e.shape != b.shape:
+        raise ValueError(f"expected beliefs (B, T), transition (T, T), likelihoods (B, T); got {b.shape}, {mat.shape},"
+                         f" {e.shape}")
+    predicted = b @ mat
+    mass = predicted.sum(axis=1, keepdims=True)
+    if not np.all((mass > 0.0) & np.isfinite(mass)):
+        raise ValueError(f"beliefs @ transition must have positive finite sums, got {mass.ravel().tolist()}")
+    predicted = predicted / mass
+    joint = predicted * e
+    total = joint.sum(axis=1, keepdims=True)
+    impossible = ~(total > 0.0)
+    return np.where(impossible, predicted, joint / np.where(impossible, 1.0, total))
+
+
+class BatchBeliefTracker:
+    """The beliefs over partner types in B games, filtered together, and each game's trace.
+
+    The beliefs live in one ``(B, T)`` array; every :meth:`update` filters all B games in one call.
+    A game can start again on its own (:meth:`reset_games`), so each game's trace begins at its
+    own last reset.
+    """
+
+    def __init__(self, hmm: TypeHMM, num_games: int) -> None:
+        if num_games < 1:
+            raise ValueError(f"num_games must be >= 1, got {num_games}")
+        self.hmm = hmm
+        self.num_games = num_games
+        self._transition = hmm.transition
+        self._rows: list[FloatArray] = [np.tile(hmm.prior_array, (num_games, 1))]
+        self._start = np.zeros(num_games, dtype=np.int64)  # each game's first row in _rows
+
+    @property
+    def belief(self) -> FloatArray:
+        """``(B, T)`` current beliefs (a copy)."""
+        return self._rows[-1].copy()
+
+    def trace(self, game: int) -> FloatArray:
+        """``(steps + 1, T)`` game ``game``'s belief after each update since its last reset; row 0 is the prior."""
+        return np.stack([row[game] for row in self._rows[int(self._start[game]):]])
+
+    def reset_games(self, games: ArrayLike) -> None:
+        """Start the games at ``games`` (indices or a ``(B,)`` mask) again from the prior."""
+        index = np.arange(self.num_games)[np.asarray(games)]
+        if index.size == 0:
+            return
+        last = self._rows[-1].copy()
+        last[index] = self.hmm.prior_array
+        self._rows[-1] = last
+        self._start[index] = len(self._rows) - 1
+
+    def update(self, action_probs: ArrayLike, actions: ArrayLike) -> FloatArray:
+        """Filter one observed partner action in every game; return the new ``(B, T)`` beliefs.
+
+        Args:
+            action_probs: ``(B, T, A)``; ``[b, t]`` is type t's action distribution in game b.
+            actions: ``(B,)`` the partner's action in each game.
+        """
+        probs = np.asarray(action_probs, dtype=np.float64)
+        if probs.ndim != 3 or probs.shape[:2] != (self.num_games, self.hmm.num_types):
+            raise ValueError(f"action_probs must have shape ({self.num_games}, {self.hmm.num_types}, num_actions),"
+                             f" got {probs.shape}")
+        likelihoods = emission_likelihoods_batch(probs, actions, self.hmm.floor)
+        posterior = forward_step_batch(self._rows[-1], self._transition, likelihoods)
+        self._rows.append(posterior)
+        return posterior.copy()

@@ -40,7 +40,7 @@ import numpy as np
 from bnash.bayes_nash.game import mixed_nash_equilibria, select_equilibrium
 from bnash.env.dynamics import rollout, step
 from bnash.env.state import BatchState
-from bnash.policies.base import Policy, sample_actions
+from bnash.policies.base import Policy, actions_from_uniforms, sample_actions
 
 
 class Equilibrium(StrEnum):
@@ -248,3 +248,241 @@ def decide(
     chosen = mixed[keep[rng.integers(len(keep))]]
     i = int(rng.choice(k, p=chosen.robot / chosen.robot.sum()))
     return Decision(robot_seq[i], len(mixed), len(keep), False, A, B, stats, sequence_types)
+
+
+# --- the same decision for every game of a batch, in one call ------------------------------------
+
+#: Uniforms each game draws from its own stream per decision besides the rollouts' 2 x H' x k: the
+#: systematic-resampling offset (used by ``type_selection="expected"``) and the choice's uniform (of
+#: an equilibrium, a best-response row, or a fallback row). Drawn whatever the settings, so the
+#: layout of a game's stream is the same in every mode.
+_EXTRA_UNIFORMS: Final = 2
+
+
+def pick_uniform(mask: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
+    """``(n,)`` for each row of ``mask`` ``(n, m)``, the index of its ``floor(u * count)``-th True
+    (u = ``uniforms[row]`` in [0, 1)): a uniform choice among the Trues in index order, as
+    ``rng.integers(count)`` over ``np.flatnonzero`` would make; -1 for a row with no True."""
+    count = mask.sum(axis=1)
+    nth = np.minimum((uniforms * count).astype(np.int64), np.maximum(count - 1, 0))
+    hit = mask & (np.cumsum(mask, axis=1) == (nth + 1)[:, None])
+    return np.where(count > 0, np.argmax(hit, axis=1), -1)
+
+
+def systematic_types_batch(weights: np.ndarray, k: int, offsets: np.ndarray) -> np.ndarray:
+    """:func:`systematic_types` for n games: ``(n, k)`` type indices in proportion to each row of
+    ``weights`` ``(n, T)``, game b's k points starting at its offset ``offsets[b]`` in [0, 1)."""
+    cdf = np.cumsum(weights / weights.sum(axis=1, keepdims=True), axis=1)
+    points = (offsets[:, None] + np.arange(k)) / k
+    index = (points[:, :, None] >= cdf[:, None, :]).sum(axis=2)  # searchsorted(cdf, point, side="right")
+    return np.minimum(index, weights.shape[1] - 1).astype(np.int64)
+
+
+def sample_joint_sequences_batch(
+    state: BatchState, robot_seat: int, pairs: Sequence[tuple[Policy, Policy]], sequence_types: np.ndarray,
+    uniforms: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`sample_joint_sequences` from each of the n games of ``state`` at once: at each step
+    one forward pass per (type, role) over every game's rollouts of that type.
+
+    Args:
+        sequence_types: ``(n, k)`` the type of each game's k rollouts.
+        uniforms: ``(n, H, 2, k)`` game b's uniform for rollout m at step t, robot (0) and human (1):
+            the inverse-CDF draws (:func:`bnash.policies.base.actions_from_uniforms`).
+
+    Returns:
+        Robot and human sequences, ``(n, k, H)`` each.
+    """
+    n, k = sequence_types.shape
+    horizon = uniforms.shape[1]
+    human_seat = 1 - robot_seat
+    games = state.branch(k)  # row b * k + m: game b's rollout m
+    flat_types = sequence_types.reshape(-1)
+    u = uniforms.transpose(1, 2, 0, 3).reshape(horizon, 2, n * k)
+    robot_seq = np.empty((n * k, horizon), dtype=np.int64)
+    human_seq = np.empty((n * k, horizon), dtype=np.int64)
+    joint = np.empty((n * k, 2), dtype=np.int64)
+    groups = [(theta, np.flatnonzero(flat_types == theta)) for theta in np.unique(flat_types)]
+    for t in range(horizon):
+        for theta, rows in groups:
+            robot, human = pairs[theta]
+            sub = games if len(rows) == n * k else games.select(rows)
+            robot_seq[rows, t] = actions_from_uniforms(robot.action_probs(sub, robot_seat), u[t, 0, rows])
+            human_seq[rows, t] = actions_from_uniforms(human.action_probs(sub, human_seat), u[t, 1, rows])
+        joint[:, robot_seat], joint[:, human_seat] = robot_seq[:, t], human_seq[:, t]
+        games = step(games, joint).state
+    return robot_seq.reshape(n, k, horizon), human_seq.reshape(n, k, horizon)
+
+
+def payoff_matrices_batch(
+    state: BatchState, robot_seat: int, robot_seq: np.ndarray, human_seq: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, BatchState]:
+    """:func:`payoff_matrices` of n games in one simulator call: ``(n, k, k)`` payoffs A and B from
+    the ``(n, k, H)`` sequences, and the ``n * k * k`` end states (row-major in (b, i, j))."""
+    n, k, horizon = robot_seq.shape
+    actions = np.empty((n, k, k, horizon, 2), dtype=np.int64)
+    actions[..., robot_seat] = robot_seq[:, :, None, :]
+    actions[..., 1 - robot_seat] = human_seq[:, None, :, :]
+    out = rollout(state.branch(k * k), actions.reshape(n * k * k, horizon, 2))
+    team = out.sparse_return.sum(axis=1)
+    robot_payoff = (team + out.shaped_return[:, robot_seat]).reshape(n, k, k).astype(np.float64)
+    human_payoff = (team + out.shaped_return[:, 1 - robot_seat]).reshape(n, k, k).astype(np.float64)
+    return robot_payoff, human_payoff, out.state
+
+
+def leaf_values_batch(end_states: BatchState, robot_seat: int, critics: Sequence[Policy], weights: np.ndarray) -> np.ndarray:
+    """:func:`leaf_values` for n games: ``(n * m,)``, the ``m = end_states.num_games / n`` end
+    states of game b weighted by its row ``weights[b]`` ``(n, T)``; one critic pass per type over
+    every game that weighs it."""
+    n = weights.shape[0]
+    per_game = end_states.num_games // n
+    values = np.zeros(end_states.num_games)
+    for theta, critic in enumerate(critics):
+        games = np.flatnonzero(weights[:, theta] > 0)
+        if games.size == 0:
+            continue
+        rows = (games[:, None] * per_game + np.arange(per_game)).reshape(-1)
+        sub = end_states if games.size == n else end_states.select(rows)
+        values[rows] += np.repeat(weights[games, theta], per_game) * critic.value(sub, robot_seat)  # type: ignore[attr-defined]
+    return values
+
+
+def game_stats_batch(A: np.ndarray, B: np.ndarray, robot_seq: np.ndarray) -> list[GameStats]:
+    """:func:`game_stats` of n games: ``A``, ``B`` ``(n, k, k)``, ``robot_seq`` ``(n, k, H)``."""
+    k = robot_seq.shape[1]
+    a, b = A, B  # lower case: ruff reads ``A == x`` as a Yoda condition
+    constant = np.all(a == a[:, :1, :1], axis=(1, 2)) & np.all(b == b[:, :1, :1], axis=(1, 2))
+    identical_rows = np.all(a == a[:, :1, :], axis=(1, 2))
+    spread = A.max(axis=(1, 2)) - A.min(axis=(1, 2))
+    same = np.all(robot_seq[:, :, None, :] == robot_seq[:, None, :, :], axis=3)  # (n, k, k)
+    repeats = np.any(same & np.tri(k, k, -1, dtype=bool), axis=2)  # sequence i equals an earlier one
+    distinct = k - repeats.sum(axis=1)
+    return [GameStats(bool(c), bool(r), float(s), int(d)) for c, r, s, d in zip(constant, identical_rows, spread, distinct,
+                                                                               strict=True)]
+
+
+def pure_choices_batch(A: np.ndarray, B: np.ndarray, uniforms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`bnash.bayes_nash.game.select_equilibrium` for n games ``(n, k_r, k_h)`` at once.
+
+    The pure equilibria (weak best responses, exact comparisons), the Pareto-optimal among them
+    (dominance checked among the equilibria only), and one of those uniformly by ``uniforms``
+    ``(n,)`` in row-major order of the cells.
+
+    Returns:
+        ``(n,)`` the chosen row (-1: no pure equilibrium), the number of equilibria, of Pareto-optimal ones.
+    """
+    n, k_r, k_h = A.shape
+    a, b = A, B  # lower case: ruff reads ``A >= x`` as a Yoda condition
+    equilibria = ((a >= a.max(axis=1, keepdims=True)) & (b >= b.max(axis=2, keepdims=True))).reshape(n, k_r * k_h)
+    pa, pb = A.reshape(n, -1), B.reshape(n, -1)
+    # [b, c, d]: cell d is at least as good as cell c for both players, and better for one.
+    weakly = (pa[:, None, :] >= pa[:, :, None]) & (pb[:, None, :] >= pb[:, :, None])
+    strictly = (pa[:, None, :] > pa[:, :, None]) | (pb[:, None, :] > pb[:, :, None])
+    dominated = np.any(weakly & strictly & equilibria[:, None, :], axis=2)
+    pareto = equilibria & ~dominated
+    cell = pick_uniform(pareto, uniforms)
+    return np.where(cell >= 0, cell // k_h, -1), equilibria.sum(axis=1), pareto.sum(axis=1)
+
+
+def decide_batch(
+    state: BatchState,
+    robot_seat: int,
+    pairs: Sequence[tuple[Policy, Policy]],
+    beliefs: np.ndarray,
+    settings: PlanSettings,
+    rngs: Sequence[np.random.Generator],
+    steps_left: np.ndarray,
+    type_selection: str = "argmax",
+) -> list[Decision]:
+    """:func:`decide` for every game of ``state`` in one call (see the module docstring).
+
+    Each game draws from its own generator only, and the same number of uniforms whatever the
+    others do, so a game's decision from a given state and generator is the same alone or in any
+    batch. Games whose H' differ (games at different timesteps near the episode's end) are planned
+    in one call per H'. The choices have the distributions of :func:`decide`'s.
+
+    Args:
+        state: the n games to plan.
+        beliefs: ``(n, T)`` each game's belief over the types.
+        rngs: n generators, game b's stream ``rngs[b]``.
+        steps_left: ``(n,)`` steps until each game's episode ends.
+
+    Returns:
+        n decisions, in the order of the games.
+    """
+    n = state.num_games
+    beliefs = np.asarray(beliefs, dtype=np.float64)
+    steps = np.asarray(steps_left, dtype=np.int64).reshape(-1)
+    if beliefs.shape != (n, len(pairs)) or steps.shape != (n,) or len(rngs) != n:
+        raise ValueError(f"decide_batch: {n} games need beliefs ({n}, {len(pairs)}), {n} steps_left and {n} generators;"
+                         f" got {beliefs.shape}, {steps.shape[0]} and {len(rngs)}")
+    horizons = np.maximum(1, np.minimum(settings.horizon, steps))
+    out: list[Decision | None] = [None] * n
+    for horizon in np.unique(horizons):
+        games = np.flatnonzero(horizons == horizon)
+        sub = state if games.size == n else state.select(games)
+        decisions = _decide_same_horizon(sub, robot_seat, pairs, beliefs[games], settings, [rngs[int(g)] for g in games],
+                                         steps[games], int(horizon), type_selection)
+        for g, decision in zip(games, decisions, strict=True):
+            out[g] = decision
+    return [d for d in out if d is not None]
+
+
+def _decide_same_horizon(
+    state: BatchState, robot_seat: int, pairs: Sequence[tuple[Policy, Policy]], beliefs: np.ndarray,
+    s: PlanSettings, rngs: Sequence[np.random.Generator], steps_left: np.ndarray, horizon: int, type_selection: str,
+) -> list[Decision]:
+    """:func:`decide_batch` for n games that all plan ``horizon`` steps."""
+    n, k, num_types = state.num_games, s.k, len(pairs)
+    draws = np.stack([rng.random(_EXTRA_UNIFORMS + 2 * horizon * k) for rng in rngs])
+    offsets, choice = draws[:, 0], draws[:, 1]
+    if type_selection == "argmax":
+        top = np.argmax(beliefs, axis=1)
+        weights = np.eye(num_types)[top]
+        sequence_types = np.repeat(top[:, None], k, axis=1).astype(np.int64)
+    else:
+        weights = beliefs / beliefs.sum(axis=1, keepdims=True)
+        sequence_types = systematic_types_batch(weights, k, offsets)
+    uniforms = draws[:, _EXTRA_UNIFORMS:].reshape(n, horizon, 2, k)
+    robot_seq, human_seq = sample_joint_sequences_batch(state, robot_seat, pairs, sequence_types, uniforms)
+    A, B, end_states = payoff_matrices_batch(state, robot_seat, robot_seq, human_seq)
+    leafy = steps_left > horizon
+    if s.leaf_value == "critic" and leafy.any():
+        values = leaf_values_batch(end_states, robot_seat, [p[0] for p in pairs], weights * leafy[:, None])
+        leaf = (s.leaf_scale * s.leaf_discount**horizon * values).reshape(A.shape)
+        A, B = A + leaf, B + leaf
+    stats = game_stats_batch(A, B, robot_seq)
+
+    def made(b: int, row: int, num_equilibria: int = 0, num_pareto: int = 0, fallback: bool = False) -> Decision:
+        return Decision(robot_seq[b, row], num_equilibria, num_pareto, fallback, A[b], B[b], stats[b], sequence_types[b])
+
+    if s.solver == "best_response":
+        means = A.mean(axis=2)
+        best = pick_uniform(means == means.max(axis=1, keepdims=True), choice)
+        return [made(b, int(best[b])) for b in range(n)]
+    if s.equilibrium == "pure":
+        rows, num_equilibria, num_pareto = pure_choices_batch(A, B, choice)
+        fallback_rows = np.minimum((choice * k).astype(np.int64), k - 1)
+        return [made(b, int(fallback_rows[b]), fallback=True) if rows[b] < 0
+                else made(b, int(rows[b]), int(num_equilibria[b]), int(num_pareto[b])) for b in range(n)]
+    return [made(b, *_mixed_choice(A[b], B[b], float(choice[b]), rngs[b])) for b in range(n)]
+
+
+def _mixed_choice(A: np.ndarray, B: np.ndarray, u: float, rng: np.random.Generator) -> tuple[int, int, int, bool]:
+    """The mixed path of :func:`decide` for one game: an extreme equilibrium among the Pareto-optimal
+    by expected payoff, uniformly, then the robot's row from its strategy, both from ``rng``.
+
+    Returns:
+        The row, the number of equilibria, of Pareto-optimal ones, and whether it fell back.
+    """
+    k = A.shape[0]
+    mixed = mixed_nash_equilibria(A, B)
+    if not mixed:  # cannot happen for a finite game (Nash 1951); kept as the pure path's fallback
+        return min(int(u * k), k - 1), 0, 0, True
+    values = np.array([[x @ A @ y, x @ B @ y] for x, y in ((m.robot, m.human) for m in mixed)])
+    keep = [
+        e for e in range(len(mixed))
+        if not np.any(np.all(values >= values[e], axis=1) & np.any(values > values[e], axis=1))
+    ]
+    chosen = mixed[keep[rng.integers(len(keep))]]
+    return int(rng.choice(k, p=chosen.robot / chosen.robot.sum())), len(mixed), len(keep), False

@@ -76,8 +76,14 @@ class Policy(ABC):  # noqa: B024 - abstract by contract: a subclass defines act 
 
 def sample_actions(probs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """One draw per row of ``probs`` ``(B, A)``, by inverse CDF: ``(B,)`` int64."""
+    return actions_from_uniforms(probs, rng.random((probs.shape[0], 1)))
+
+
+def actions_from_uniforms(probs: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
+    """The inverse-CDF draw of :func:`sample_actions` from given uniforms: row b of ``probs``
+    ``(B, A)`` at ``uniforms[b]`` (``(B,)`` or ``(B, 1)``, in [0, 1)), as ``(B,)`` int64 actions."""
     cdf = np.cumsum(probs, axis=1)
-    u = rng.random((probs.shape[0], 1)) * cdf[:, -1:]
+    u = np.reshape(uniforms, (-1, 1)) * cdf[:, -1:]
     return np.minimum((u > cdf).sum(axis=1), probs.shape[1] - 1).astype(np.int64)
 
 

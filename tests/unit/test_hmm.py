@@ -8,10 +8,13 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from bnash.bayes_nash.hmm import (
+    BatchBeliefTracker,
     BeliefTracker,
     TypeHMM,
     emission_likelihoods,
+    emission_likelihoods_batch,
     forward_step,
+    forward_step_batch,
     sticky_transition_matrix,
 )
 from bnash.env import constants as C
@@ -175,3 +178,72 @@ def test_bad_arrays_raise() -> None:
     tracker = BeliefTracker(TypeHMM(prior=(1.0, 1.0, 1.0), stay_prob=0.9, floor=0.1))
     with pytest.raises(ValueError, match=r"action_probs must have shape \(3, num_actions\), got \(2, 6\)"):
         tracker.update(probs, C.STAY)
+
+
+# --- the filter vectorised over games ---
+
+
+@given(
+    st.integers(1, 4).flatmap(
+        lambda num_types: st.tuples(
+            st.lists(st.floats(0.0, 1.0), min_size=num_types, max_size=num_types).filter(lambda p: sum(p) > 0),
+            st.integers(1, 5),  # games
+            st.floats(0.0, 1.0),  # stay_prob
+            st.sampled_from([0.0, 0.1, 1.0]),  # floor (0: impossible observations can happen)
+            st.integers(0, 2**32 - 1),  # seed of the distributions and actions
+            st.just(num_types),
+        )
+    )
+)
+def test_the_batched_filter_is_the_per_game_filter_in_every_game(case: tuple) -> None:
+    prior, num_games, stay_prob, floor, seed, num_types = case
+    rng = np.random.default_rng(seed)
+    hmm = TypeHMM(prior=prior, stay_prob=stay_prob, floor=floor)
+    batch = BatchBeliefTracker(hmm, num_games)
+    single = [BeliefTracker(hmm) for _ in range(num_games)]
+    for _ in range(6):
+        # Sparse distributions (some zeros) so that floor=0 meets actions a type cannot take.
+        probs = rng.random((num_games, num_types, 3)) * (rng.random((num_games, num_types, 3)) < 0.6)
+        probs[..., 0] += 1e-3
+        probs /= probs.sum(axis=2, keepdims=True)
+        actions = rng.integers(0, 3, num_games)
+        np.testing.assert_allclose(emission_likelihoods_batch(probs, actions, floor),
+                                   [emission_likelihoods(probs[b], int(actions[b]), floor) for b in range(num_games)],
+                                   rtol=1e-12)
+        batch.update(probs, actions)
+        for b, tracker in enumerate(single):
+            tracker.update(probs[b], int(actions[b]))
+    for b, tracker in enumerate(single):
+        np.testing.assert_allclose(batch.trace(b), tracker.trace, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(batch.belief.sum(axis=1), 1.0)
+
+
+def test_a_game_reset_alone_restarts_its_trace_from_the_prior() -> None:
+    hmm = TypeHMM(prior=(0.5, 0.5), stay_prob=0.9, floor=0.1)
+    probs = np.stack([_noop_and_busy()] * 3)
+    batch = BatchBeliefTracker(hmm, 3)
+    for _ in range(4):
+        batch.update(probs, np.array([C.STAY, C.STAY, C.STAY]))
+    batch.reset_games([1])
+    np.testing.assert_array_equal(batch.belief[1], [0.5, 0.5])
+    assert batch.trace(1).shape == (1, 2) and batch.trace(0).shape == (5, 2)
+    batch.update(probs, np.array([C.STAY, C.STAY, C.STAY]))
+    fresh = BeliefTracker(hmm)
+    fresh.update(probs[1], C.STAY)
+    np.testing.assert_allclose(batch.trace(1), fresh.trace)  # game 1 is filtered as if its episode began at the reset
+    assert batch.trace(0)[-1, NOOP] > batch.trace(1)[-1, NOOP]  # game 0 keeps its five STAYs of evidence
+
+
+def test_forward_step_batch_keeps_the_prediction_only_in_the_impossible_game() -> None:
+    transition = sticky_transition_matrix(2, 0.8)
+    out = forward_step_batch([[0.5, 0.5], [0.5, 0.5]], transition, [[0.0, 0.0], [1.0, 3.0]])
+    np.testing.assert_allclose(out, [[0.5, 0.5], [0.25, 0.75]])
+
+
+def test_batched_filter_bad_arrays_raise() -> None:
+    with pytest.raises(ValueError, match="must be in \\[0, 6\\)"):
+        emission_likelihoods_batch(np.full((2, 1, 6), 1 / 6), np.array([0, 6]), 0.1)
+    with pytest.raises(ValueError, match="must sum to 1"):
+        emission_likelihoods_batch(np.full((2, 1, 6), 0.5), np.array([0, 1]), 0.1)
+    with pytest.raises(ValueError, match="action_probs must have shape \\(3, 2, num_actions\\)"):
+        BatchBeliefTracker(TypeHMM(prior=(1, 1), stay_prob=0.9, floor=0.1), 3).update(np.full((2, 2, 6), 1 / 6), [0, 0])
