@@ -302,11 +302,14 @@ def sample_joint_sequences_batch(
     robot_seq = np.empty((n * k, horizon), dtype=np.int64)
     human_seq = np.empty((n * k, horizon), dtype=np.int64)
     joint = np.empty((n * k, 2), dtype=np.int64)
-    groups = [(theta, np.flatnonzero(flat_types == theta)) for theta in np.unique(flat_types)]
+    thetas = np.unique(flat_types)
+    everyone = slice(None)  # one type for every rollout: no gather and scatter
+    groups = [(int(thetas[0]), everyone)] if len(thetas) == 1 else [
+        (int(theta), np.flatnonzero(flat_types == theta)) for theta in thetas]
     for t in range(horizon):
         for theta, rows in groups:
             robot, human = pairs[theta]
-            sub = games if len(rows) == n * k else games.select(rows)
+            sub = games if rows is everyone else games.select(rows)
             robot_seq[rows, t] = actions_from_uniforms(robot.action_probs(sub, robot_seat), u[t, 0, rows])
             human_seq[rows, t] = actions_from_uniforms(human.action_probs(sub, human_seat), u[t, 1, rows])
         joint[:, robot_seat], joint[:, human_seat] = robot_seq[:, t], human_seq[:, t]
@@ -341,8 +344,11 @@ def leaf_values_batch(end_states: BatchState, robot_seat: int, critics: Sequence
         games = np.flatnonzero(weights[:, theta] > 0)
         if games.size == 0:
             continue
+        if games.size == n:
+            values += np.repeat(weights[:, theta], per_game) * critic.value(end_states, robot_seat)  # type: ignore[attr-defined]
+            continue
         rows = (games[:, None] * per_game + np.arange(per_game)).reshape(-1)
-        sub = end_states if games.size == n else end_states.select(rows)
+        sub = end_states.select(rows)
         values[rows] += np.repeat(weights[games, theta], per_game) * critic.value(sub, robot_seat)  # type: ignore[attr-defined]
     return values
 

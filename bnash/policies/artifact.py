@@ -108,12 +108,10 @@ class TorchPolicy(Policy):
         if not self.has_critic:
             raise ValueError(f"policy {self.name!r} ({self.kind}) has no trained value head")
         obs = np.ascontiguousarray(self.observations(state, seat))
-        with torch.no_grad():
-            return self.net.value(torch.from_numpy(obs)).double().numpy().reshape(-1)
+        return self.net.infer_value(torch.from_numpy(obs)).double().numpy().reshape(-1)
 
     def logits(self, obs: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            return self.net.logits(torch.from_numpy(np.ascontiguousarray(obs))).double().numpy()
+        return self.net.infer_logits(torch.from_numpy(np.ascontiguousarray(obs))).double().numpy()
 
     def action_probs(self, state: BatchState, seat: int) -> np.ndarray:
         logits = self.logits(self.observations(state, seat))

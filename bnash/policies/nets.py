@@ -7,9 +7,10 @@ just this network's ``state_dict`` plus its :class:`NetSpec`: it loads without R
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from bnash.env import constants as C
@@ -111,3 +112,39 @@ class PolicyNet(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return self.logits(obs), self.value(obs)
+
+    def infer_logits(self, obs: torch.Tensor) -> torch.Tensor:
+        """:meth:`logits` for acting: no autograd, and the linear and tanh layers called as
+        functions rather than modules. The same kernels on the same weights, so the same numbers
+        bit for bit, at about half the cost on the planner's small batches (module calls and
+        autograd bookkeeping were most of a 4-row pass)."""
+        with torch.inference_mode():
+            return _infer(self._layers("pi"), self._prep(obs))
+
+    def infer_value(self, obs: torch.Tensor) -> torch.Tensor:
+        """:meth:`value` for acting, as :meth:`infer_logits` is :meth:`logits`."""
+        with torch.inference_mode():
+            return _infer(self._layers("vf"), self._prep(obs)).squeeze(-1)
+
+    def _layers(self, head: str) -> tuple[nn.Module, ...]:
+        """The modules a pass through the ``"pi"`` or ``"vf"`` head runs, in order (listed once;
+        the weights are read at each call, so training and loading still reach them)."""
+        cache: dict[str, tuple[nn.Module, ...]] = self.__dict__.setdefault("_infer_layers", {})
+        if head not in cache:
+            trunk = self.pi_trunk if head == "pi" or self.vf_trunk is None else self.vf_trunk
+            cache[head] = (*trunk.children(), self.pi_head if head == "pi" else self.vf_head)
+        return cache[head]
+
+
+def _infer(layers: tuple[nn.Module, ...], x: torch.Tensor) -> torch.Tensor:
+    """``x`` through ``layers``, the linear and tanh ones called as functions."""
+    for layer in layers:
+        kind = type(layer)
+        if kind is nn.Linear:
+            linear = cast(nn.Linear, layer)
+            x = F.linear(x, linear.weight, linear.bias)
+        elif kind is nn.Tanh:
+            x = torch.tanh(x)
+        else:
+            x = layer(x)
+    return x

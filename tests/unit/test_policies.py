@@ -99,3 +99,19 @@ def test_artifact_loads_without_ray_quickly(policy_file: Path) -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert float(out.stdout.strip()) < 5.0  # import torch + numba + load; the load itself is milliseconds
+
+
+@pytest.mark.parametrize(("observation", "shape", "shared"), [("features", None, False), ("features", None, True),
+                                                              ("grid", (22, 4, 5), False)])
+def test_inference_passes_give_the_module_passes_bit_for_bit(observation: str, shape: tuple | None, shared: bool) -> None:
+    torch.manual_seed(0)
+    obs_shape = shape or (num_features(load_layout("cramped_room")),)
+    net = PolicyNet(NetSpec(observation, obs_shape, hidden=(64, 64), conv_filters=(4,), vf_share_layers=shared)).eval()
+    torch.nn.init.normal_(net.pi_head.weight, std=1.0)  # logits far from zero
+    for rows in (1, 4, 37, 400):
+        obs = torch.rand((rows, *obs_shape))
+        with torch.no_grad():
+            logits, value = net.logits(obs), net.value(obs)
+        assert torch.equal(net.infer_logits(obs), logits)
+        assert torch.equal(net.infer_value(obs), value)
+        assert logits.std() > 0.1
