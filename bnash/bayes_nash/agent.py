@@ -5,10 +5,15 @@ Each step, for each game of the batch:
 - ``observe`` updates the belief over types with the human's last action: the emission of type θ
   is its human policy's probability of that action, floored (:mod:`bnash.bayes_nash.hmm`);
 - ``act`` takes the most likely type θ* (or the whole belief, ``type_selection="expected"``) and
-  plans with :func:`bnash.bayes_nash.planner.decide`: a k x k game of sampled action sequences,
-  bootstrapped at the horizon by the type's critic (``leaf_value="critic"``) and clipped at the
-  episode's end, a Pareto-optimal pure equilibrium, the robot's first action. It replans every
-  ``replan_every`` steps and plays its plan open-loop in between.
+  plans: a k x k game of sampled action sequences, bootstrapped at the horizon by the type's critic
+  (``leaf_value="critic"``) and clipped at the episode's end, a Pareto-optimal pure equilibrium,
+  the robot's first action. It replans every ``replan_every`` steps and plays its plan open-loop
+  in between. Every game that needs a plan at a step is planned in one
+  :func:`bnash.bayes_nash.planner.decide_batch` call, each from its own random stream
+  (``planning="batched"``); ``planning="per_game"`` is the first waves' loop of
+  :func:`bnash.bayes_nash.planner.decide` calls on the caller's generator.
+
+The beliefs of all games are filtered together (:class:`bnash.bayes_nash.hmm.BatchBeliefTracker`).
 
 **Ablations** (``ablation``), each removing one part of the agent:
 

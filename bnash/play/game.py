@@ -30,7 +30,7 @@ from typing import Any, Final
 import numpy as np
 from PIL import Image
 
-from bnash.bayes_nash.agent import BayesNashAgent
+from bnash.bayes_nash.agent import BayesNashAgent, Planning, act_together
 from bnash.env import constants as C
 from bnash.env.dynamics import step
 from bnash.env.layouts import Layout
@@ -86,13 +86,38 @@ class AgentSeat:
     def plan(self, previous: BatchState | None, joint: np.ndarray | None, state: BatchState) -> Plan:
         """Observe ``joint`` ``(1, 2)`` taken from ``previous``, then act on ``state`` (STAY once
         the game is over)."""
-        wall, cpu = time.perf_counter(), time.process_time()
+        return plan_together([self], [(previous, joint, state)])[0]
+
+
+PlanRequest = tuple[BatchState | None, np.ndarray | None, BatchState]  # AgentSeat.plan's (previous, joint, state)
+
+
+def plan_together(seats: list[AgentSeat], requests: list[PlanRequest]) -> list[Plan]:
+    """:meth:`AgentSeat.plan` for several live games at once: every game observes its joint action,
+    then the batched Bayes-Nash agents among them act in one
+    :func:`~bnash.bayes_nash.agent.act_together` call (one planner call for sibling agents in the
+    same seat), the other agents one by one. Each game draws from its own streams, so each plays
+    as it would alone. Every plan reports the whole call's time, which is what each game waited."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    actions = [C.STAY] * len(seats)
+    together: list[tuple[int, BayesNashAgent]] = []
+    for i, (seat, (previous, joint, state)) in enumerate(zip(seats, requests, strict=True)):
         if previous is not None and joint is not None:
-            self.agent.observe(previous, joint, self.seat)
-        action = C.STAY
-        if int(state.timestep[0]) < self.horizon_steps:
-            action = int(self.agent.act(state, self.seat, self.rng)[0])
-        return Plan(action, agent_view(self.agent), (time.perf_counter() - wall) * 1e3, (time.process_time() - cpu) * 1e3)
+            seat.agent.observe(previous, joint, seat.seat)
+        if int(state.timestep[0]) >= seat.horizon_steps:
+            continue
+        agent = seat.agent
+        if isinstance(agent, BayesNashAgent) and agent.settings.planning == Planning.batched:
+            together.append((i, agent))
+        else:
+            actions[i] = int(agent.act(state, seat.seat, seat.rng)[0])
+    if together:
+        planned = act_together([agent for _, agent in together], [requests[i][2] for i, _ in together],
+                               [seats[i].seat for i, _ in together], [seats[i].rng for i, _ in together])
+        for (i, _), action in zip(together, planned, strict=True):
+            actions[i] = int(action[0])
+    agent_ms, agent_cpu_ms = (time.perf_counter() - wall) * 1e3, (time.process_time() - cpu) * 1e3
+    return [Plan(a, agent_view(seat.agent), agent_ms, agent_cpu_ms) for a, seat in zip(actions, seats, strict=True)]
 
 
 @dataclass

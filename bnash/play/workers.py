@@ -5,11 +5,13 @@ planning while it holds the GIL, and the server's event loop then waits for that
 again before its next tick: measured here, ticks went late by hundreds of milliseconds. In
 processes of their own the agents never stall the timer, and two of them use both cores.
 
-Each game's agent lives in one worker for the whole game (its belief is state). Requests go down a
-pipe and replies come back in order; the event loop reads them when the pipe is readable, so no
-thread waits on a worker. The workers are forked before the server starts any thread, so they
-start with the code the server has loaded (``bnash play`` serves after 7 s here, 14 s with
-``spawn``), and build their agents from :class:`AgentBuild`, one torch thread each.
+Each game's agent lives in one worker for the whole game (its belief is state); the Bayes-Nash
+agents of one worker share their type policies, and the plans the worker finds waiting together
+are made in one batched call. Requests go down a pipe and replies come back in order; the event
+loop reads them when the pipe is readable, so no thread waits on a worker. The workers are forked
+before the server starts any thread, so they start with the code the server has loaded
+(``bnash play`` serves after 7 s here, 14 s with ``spawn``), and build their agents from
+:class:`AgentBuild`, one torch thread each.
 """
 
 from __future__ import annotations
@@ -26,10 +28,11 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from bnash.bayes_nash.agent import BayesNashAgent
 from bnash.config import PlayerConfig
 from bnash.env.layouts import Layout, load_layout
 from bnash.env.state import BatchState
-from bnash.play.game import AgentSeat, Plan
+from bnash.play.game import AgentSeat, Plan, plan_together
 from bnash.players import build_player
 from bnash.policies.base import Policy
 
@@ -54,7 +57,8 @@ class AgentBuild:
 
 def _serve(conn: multiprocessing.connection.Connection, build: AgentBuild,
            server_ends: list[multiprocessing.connection.Connection]) -> None:
-    """A worker's loop: one request at a time, one reply each, until the pipe closes."""
+    """A worker's loop until the pipe closes: it takes every request waiting, makes the plans among
+    them together (:func:`_plan_waiting`), handles the rest one by one, and replies to each in order."""
     import signal
 
     import torch
@@ -63,47 +67,103 @@ def _serve(conn: multiprocessing.connection.Connection, build: AgentBuild,
         end.close()  # forked copies of the server's pipe ends: the worker must see EOF when the server goes
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the server's: it ends the games, then the workers
 
-    from bnash.play.recording import finalize_journal, recover_journals
-
     torch.set_num_threads(1)
     layout = load_layout(build.layout)
     seats: dict[str, AgentSeat] = {}
+    agents = _AgentMaker(build)
     while True:
         try:
-            kind, key, payload = conn.recv()
+            requests = [conn.recv()]
+            while conn.poll():  # every request already waiting: their plans are made together
+                requests.append(conn.recv())
         except EOFError:
             return
-        try:
-            if kind == "new":
-                seat, seed = payload
-                seats[key] = AgentSeat(build.make(), seat, build.horizon_steps, np.random.default_rng(seed))
-                reply: Any = None
-            elif kind == "begin":
-                reply = seats[key].begin(BatchState(layout, np.array([payload], dtype=np.int32)))
-            elif kind == "plan":
-                previous, joint, row = payload
-                reply = seats[key].plan(BatchState(layout, np.array([previous], dtype=np.int32)), np.array([joint]),
-                                        BatchState(layout, np.array([row], dtype=np.int32)))
-            elif kind == "end":
-                seats.pop(key, None)
-                reply = None
-            elif kind == "finalize":
-                data_dir, path = payload
-                reply = finalize_journal(data_dir, Path(path))
-            elif kind == "recover":
-                reply = recover_journals(payload)
-            elif kind == "warm_up":
-                _warm_up(build, layout)
-                gc.collect()
-                gc.freeze()  # the loaded code and models leave the collector's reach: no plan stalls on a full collection
-                reply = None
-            elif kind == "ping":
-                reply = "pong"
-            else:
-                raise ValueError(f"unknown request {kind!r}")
-            conn.send(("ok", reply))
-        except Exception:
-            conn.send(("error", traceback.format_exc()))
+        planned = _plan_waiting(requests, seats, layout)
+        for i, (kind, key, payload) in enumerate(requests):
+            if i in planned:
+                conn.send(planned[i])
+                continue
+            conn.send(_handle(kind, key, payload, seats, layout, build, agents))
+
+
+class _AgentMaker:
+    """Builds a worker's agents: the first from its :class:`AgentBuild`, the next Bayes-Nash ones as
+    its siblings (:meth:`~bnash.bayes_nash.agent.BayesNashAgent.sibling`), sharing its type
+    policies, so that one planner call serves every game the worker plans at once."""
+
+    def __init__(self, build: AgentBuild) -> None:
+        self.build = build
+        self.first: Policy | None = None
+
+    def make(self) -> Policy:
+        if isinstance(self.first, BayesNashAgent):
+            return self.first.sibling()
+        agent = self.build.make()
+        self.first = self.first or agent
+        return agent
+
+
+def _plan_waiting(requests: list[tuple[str, str, Any]], seats: dict[str, AgentSeat],
+                  layout: Layout) -> dict[int, tuple[str, Any]]:
+    """The replies to the ``plan`` requests among ``requests`` that come before any other kind (so
+    no game is planned before a request it was sent after), for distinct games, planned together
+    (:func:`bnash.play.game.plan_together`); the rest are left to :func:`_handle`, in order."""
+    index: list[int] = []
+    for i, (kind, key, _) in enumerate(requests):
+        if kind != "plan" or key not in seats or any(requests[j][1] == key for j in index):
+            break
+        index.append(i)
+    if len(index) < 2:
+        return {}  # one plan: _handle makes it, as before
+    def state(row: list[int]) -> BatchState:
+        return BatchState(layout, np.array([row], dtype=np.int32))
+
+    try:
+        plans = plan_together([seats[requests[i][1]] for i in index],
+                              [(state(requests[i][2][0]), np.array([requests[i][2][1]]), state(requests[i][2][2]))
+                               for i in index])
+    except Exception:
+        failure = traceback.format_exc()  # the games may have observed already: none is planned again
+        return {i: ("error", failure) for i in index}
+    return {i: ("ok", plan) for i, plan in zip(index, plans, strict=True)}
+
+
+def _handle(kind: str, key: str, payload: Any, seats: dict[str, AgentSeat], layout: Layout, build: AgentBuild,
+            agents: _AgentMaker) -> tuple[str, Any]:
+    """One request's reply: ``("ok", value)`` or ``("error", traceback)``."""
+    from bnash.play.recording import finalize_journal, recover_journals
+
+    try:
+        if kind == "new":
+            seat, seed = payload
+            seats[key] = AgentSeat(agents.make(), seat, build.horizon_steps, np.random.default_rng(seed))
+            reply: Any = None
+        elif kind == "begin":
+            reply = seats[key].begin(BatchState(layout, np.array([payload], dtype=np.int32)))
+        elif kind == "plan":
+            previous, joint, row = payload
+            reply = seats[key].plan(BatchState(layout, np.array([previous], dtype=np.int32)), np.array([joint]),
+                                    BatchState(layout, np.array([row], dtype=np.int32)))
+        elif kind == "end":
+            seats.pop(key, None)
+            reply = None
+        elif kind == "finalize":
+            data_dir, path = payload
+            reply = finalize_journal(data_dir, Path(path))
+        elif kind == "recover":
+            reply = recover_journals(payload)
+        elif kind == "warm_up":
+            _warm_up(build, layout)
+            gc.collect()
+            gc.freeze()  # the loaded code and models leave the collector's reach: no plan stalls on a full collection
+            reply = None
+        elif kind == "ping":
+            reply = "pong"
+        else:
+            raise ValueError(f"unknown request {kind!r}")
+        return ("ok", reply)
+    except Exception:
+        return ("error", traceback.format_exc())
 
 
 def _warm_up(build: AgentBuild, layout: Layout) -> None:
