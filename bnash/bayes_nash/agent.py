@@ -406,7 +406,8 @@ def act_together(agents: Sequence[BayesNashAgent], states: Sequence[BatchState],
     for members in groups.values():
         first = agents[members[0][0]]
         start = time.perf_counter()
-        picked = [states[a].select(np.asarray(need)) for a, need in members]
+        picked = [states[a] if len(need) == states[a].num_games else states[a].select(np.asarray(need))
+                  for a, need in members]
         batch = picked[0] if len(picked) == 1 else BatchState.concat(picked)
         beliefs = np.concatenate([agents[a].planning_beliefs()[need] for a, need in members])
         streams = [agents[a]._games[b].stream for a, need in members for b in need]
