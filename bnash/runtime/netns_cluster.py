@@ -202,10 +202,15 @@ class NetnsCluster:
         raise RuntimeError(f"only {self.alive_nodes()} of {count} Ray nodes alive after {timeout_s:.0f} s")
 
     def node_pids(self, node: Node) -> list[int]:
-        """The processes of a node: those whose command line names its session folder, and their
-        descendants (Ray's workers rename themselves ``ray::...``)."""
+        """The processes of a node (see :meth:`pids_under`)."""
+        return self.pids_under(node.temp_dir)
+
+    @staticmethod
+    def pids_under(session_dir: Path) -> list[int]:
+        """The processes whose command line names ``session_dir`` (a node's Ray session folder), and
+        their descendants (Ray's workers rename themselves ``ray::...``)."""
         parents = {pid: int(fields[PPID]) for pid, fields in live_processes().items()}
-        marker = str(node.temp_dir)
+        marker = str(session_dir)
         found = {pid for pid in parents if marker in _cmdline(pid)}
         grown = True
         while grown:
