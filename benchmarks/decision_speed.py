@@ -1,5 +1,5 @@
 """Speed of the Bayes-Nash agent on cramped_room with the shipped policies, one core: the batched
-planner (``planning=batched``, the default) side by side with the first waves' per-game loop
+planner (``planning=batched``) side by side with the first waves' per-game loop
 (``planning=per_game``), in one run.
 
 Two figures, both in CPU time of this process (the cores may be shared; CPU time is the cost on a

@@ -97,7 +97,9 @@ class BayesNashSettings:
     type_selection: TypeSelection = TypeSelection.argmax  # argmax: the most likely type (the paper); expected: the belief
     ablation: Ablation = Ablation.none  # none, k1 (no game), best_response (no equilibria), oracle (belief = true_type)
     true_type: str | None = None  # the partner's real type, if it is one: for oracle and the belief's accuracy
-    planning: Planning = Planning.batched  # batched: one call for the batch, per-game streams; per_game: the first waves' loop
+    # batched: one call for the batch, per-game streams; per_game: the first waves' loop. per_game stays the
+    # default until the published tables are rerun with batched (its draws differ; README, "The random streams").
+    planning: Planning = Planning.per_game
 
     def check(self) -> None:
         """Raise ValueError naming any value outside its range."""
@@ -162,7 +164,7 @@ def game_streams(rng: np.random.Generator, num_games: int) -> list[np.random.Gen
 class BayesNashAgent(Policy):
     """The robot of the paper. Its types' policies must be trained for the layout it plays.
 
-    With ``planning="batched"`` (the default) the games of a batch that need a plan at a step are
+    With ``planning="batched"`` (``bnash play``'s default) the games of a batch that need a plan at a step are
     planned in one :func:`~bnash.bayes_nash.planner.decide_batch` call, each game from its own
     stream spawned from the generator of the first :meth:`act` after :meth:`reset`; so a game's
     plans do not depend on the other games of the batch. Games may be at different timesteps, and

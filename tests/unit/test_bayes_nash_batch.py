@@ -216,7 +216,7 @@ def cook_types() -> list[PartnerType]:
 def test_with_a_deterministic_partner_an_episode_does_not_depend_on_its_batch() -> None:
     # The partner draws nothing that matters, so only the agent's streams decide: game 0 of a batch
     # of 4 is the game alone, from the same unit generator (both spawn their first stream first).
-    settings_ = BayesNashSettings(k=3, horizon=4, leaf_value="none")
+    settings_ = BayesNashSettings(planning="batched", k=3, horizon=4, leaf_value="none")
     alone = play_episodes(LAYOUT, BayesNashAgent(cook_types(), settings_, "cramped_room"), StayPolicy(), 1,
                           np.random.default_rng(5), horizon_steps=40)
     batch = play_episodes(LAYOUT, BayesNashAgent(cook_types(), settings_, "cramped_room"), StayPolicy(), 4,
@@ -241,7 +241,7 @@ def test_games_at_different_timesteps_are_each_planned_for_their_own_steps_left(
     data = states.data.copy()
     data[1, 6] = 396  # timestep: 4 steps left
     states = BatchState(LAYOUT, data)
-    agent = BayesNashAgent(shipped_types, BayesNashSettings(k=4, horizon=10, replan_every=10), "cramped_room")
+    agent = BayesNashAgent(shipped_types, BayesNashSettings(planning="batched", k=4, horizon=10, replan_every=10), "cramped_room")
     rng = np.random.default_rng(0)
     agent._records(3)
     agent._begin_step(states, rng)
@@ -257,7 +257,7 @@ def test_games_at_different_timesteps_are_each_planned_for_their_own_steps_left(
 
 
 def test_a_game_reset_mid_episode_starts_again_and_the_others_go_on() -> None:
-    agent = BayesNashAgent(cook_types(), BayesNashSettings(k=2, horizon=3, replan_every=3, leaf_value="none"),
+    agent = BayesNashAgent(cook_types(), BayesNashSettings(planning="batched", k=2, horizon=3, replan_every=3, leaf_value="none"),
                            "cramped_room")
     partner, rng = StayPolicy(), np.random.default_rng(3)
     state = start_state(LAYOUT, 2)
@@ -285,7 +285,7 @@ def test_a_game_reset_mid_episode_starts_again_and_the_others_go_on() -> None:
 
 
 def test_sibling_agents_act_together_as_they_act_alone() -> None:
-    settings_ = BayesNashSettings(k=3, horizon=4, leaf_value="none")
+    settings_ = BayesNashSettings(planning="batched", k=3, horizon=4, leaf_value="none")
     first = BayesNashAgent(cook_types(), settings_, "cramped_room")
     second = first.sibling()
     states = [varied_states(1, seed=7), varied_states(2, seed=8)]

@@ -86,7 +86,7 @@ def test_runtime_env_ships_what_lies_outside(tmp_path: Path) -> None:
 def test_runtime_env_names_a_missing_entry(tmp_path: Path) -> None:
     with pytest.raises(ShippingError, match="missing"):
         job_runtime_env(tmp_path, pythonpath=str(tmp_path / "missing"))
-    with pytest.raises(ShippingError, match="gone.py"):
+    with pytest.raises(ShippingError, match=r"gone\.py"):
         job_runtime_env(tmp_path, extra_py_modules=[str(tmp_path / "gone.py")], pythonpath="")
 
 

@@ -272,6 +272,9 @@ class BnashRayLauncher(Launcher):
             connect_ray(self.address, log_to_driver=True, runtime_env=self._shipped_code())
         except RaySessionError as err:
             sys.exit(f"hydra.launcher: {err}")
+        if self.ship_code:
+            self._check_nodes()  # a node of another version stops the sweep here, before any run opens
+            self.milestones["nodes_checked_s"] = time.time()
 
     def _init_ray(self) -> Callable[[], None] | None:
         """Start or join Ray unless it is already up; returns how to stop what this launcher started."""
@@ -305,9 +308,6 @@ class BnashRayLauncher(Launcher):
         if env_vars:
             options["runtime_env"] = {"env_vars": env_vars}
         remote_job = ray.remote(**options)(_execute_job)
-        if self.ship_code:
-            self._check_nodes()
-            self.milestones["nodes_checked_s"] = time.time()
         # Shared by every job: put once in the object store instead of once per task.
         context_ref = ray.put(self.hydra_context)
         task_ref = ray.put(self.task_function)
