@@ -104,18 +104,54 @@ class PartnerKind(StrEnum):
 
     self_play = "self_play"  # itself: both seats share one module
     fixed = "fixed"  # a frozen policy file (partner.policy), mixed with STAY at rate noop_prob
+    population = "population"  # frozen policy files (partner.population); each game draws one per episode
 
 
 @dataclass
 class PartnerConfig:
-    """Who the learner plays with: itself, or a frozen policy mixed with STAY at rate noop_prob."""
+    """Who the learner plays with: itself, a frozen policy mixed with STAY at rate noop_prob, or a
+    frozen population of which each game draws one member per episode (weights: how often)."""
 
-    kind: PartnerKind = PartnerKind.self_play  # self_play or fixed
+    kind: PartnerKind = PartnerKind.self_play  # self_play, fixed or population
     policy: str | None = None  # policy file of the fixed partner (None with noop_prob 1: always STAY)
     noop_prob: float = 0.0  # probability the partner takes STAY instead of its own action
+    population: list[str] = field(default_factory=list)  # kind=population: the members' policy files
+    weights: list[float] = field(default_factory=list)  # kind=population: draw weights, one per member; empty: equal
     # Carroll et al.'s PPO_BC schedule: [[env_steps, share], ...], piecewise linear, the share of
     # episodes played with the partner (the rest are self-play); empty: the partner in every episode.
     share_schedule: list[Any] = field(default_factory=list)
+
+
+class BiasEvent(StrEnum):
+    """Events a biased partner is rewarded for (bnash.env.events.EVENTS holds their definitions)."""
+
+    onion_pickup = "onion_pickup"  # empty hands -> an onion
+    dish_pickup = "dish_pickup"  # empty hands -> a dish
+    potting = "potting"  # an onion into a pot
+    soup_pickup = "soup_pickup"  # a dish -> a soup, at a pot
+    serving = "serving"  # a soup delivered
+
+
+@dataclass
+class BiasConfig:
+    """A bias of hidden-utility self-play: each seat adds ``reward`` x its own count of each event to
+    its reward. Empty ``reward``: no bias. conf/bias/ holds the named ones."""
+
+    name: str = ""  # the bias's name (conf/bias/<name>.yaml), in the exported policy's metadata
+    reward: dict[str, float] = field(default_factory=dict)  # event -> reward per event (negative: a penalty)
+    pot: int | None = None  # count the pot events (potting, soup_pickup) only at this pot; None: any pot
+
+    def __post_init__(self) -> None:
+        unknown = sorted(set(self.reward) - {e.value for e in BiasEvent})
+        if unknown:
+            raise ValueError(f"bias {self.name!r} rewards unknown event(s) {unknown}; events are"
+                             f" {', '.join(e.value for e in BiasEvent)}")
+        if self.pot is not None and self.pot < 0:
+            raise ValueError(f"bias {self.name!r}: pot must be a pot index >= 0 or null, got {self.pot}")
+
+    @property
+    def active(self) -> bool:
+        return any(v != 0.0 for v in self.reward.values())
 
 
 @dataclass
@@ -156,6 +192,15 @@ class PPOTrainConfig:
     checkpoint_every_iterations: int = 5  # save a checkpoint this often
     eval_episodes: int = 20  # 400-step episodes with the training partner after training
     torch_threads: int = 1  # torch threads per process (2 cores are shared by everything)
+    bias: BiasConfig = field(default_factory=BiasConfig)  # extra reward on chosen events (self-play: both seats)
+    snapshot_at: list[int] = field(default_factory=list)  # env steps at which to keep the learner as a policy file
+    snapshot_dir: str | None = None  # where snapshots go, as <name>_at<steps>_s<seed>.pt; None: run_dir/snapshots
+
+    def __post_init__(self) -> None:
+        if any(s < 0 for s in self.snapshot_at):
+            raise ValueError(f"snapshot_at must list env steps >= 0, got {list(self.snapshot_at)}")
+        if len(set(self.snapshot_at)) != len(self.snapshot_at):
+            raise ValueError(f"snapshot_at repeats a point: {list(self.snapshot_at)}")
 
 
 @dataclass
@@ -337,6 +382,48 @@ class CrossplayConfig:
 
 
 @dataclass
+class ClusterConfig:
+    """Population members that one best response is trained with (each drawn with equal weight)."""
+
+    name: str = ""  # the best response is br_<name>_s<seed>.pt
+    members: list[str] = field(default_factory=list)  # model names of the seed, e.g. [ppo_sp_at0, ppo_bias_server]
+
+
+@dataclass
+class PartnerPopulationConfig:
+    """The pipeline's human-data-free partner populations and the robots trained with them (issue 22).
+
+    Per seed s, into ``<models_root>/<layout>``:
+
+    - ``snapshots``: PPO_SP re-run with seed s up to the last of ``snapshot_at``, keeping the learner
+      at each point (FCP's skill levels; the final level is ``ppo_sp_s<s>`` itself)
+      -> ``ppo_sp_at<steps>_s<s>.pt``;
+    - ``fcp``: PPO with the population of every ``fcp_seeds`` PPO_SP at every level
+      -> ``fcp_s<s>.pt``;
+    - ``biased``: self-play from PPO_SP with each bias of ``biases`` -> ``ppo_bias_<name>_s<s>.pt``;
+    - ``br``: one best response per cluster of ``br_clusters`` (members of seed s)
+      -> ``br_<cluster>_s<s>.pt``: with the members as its human model, a type of the paper's form.
+    """
+
+    enabled: bool = False  # true: the pipeline runs these stages after PPO_BC
+    snapshot_at: list[int] = field(default_factory=lambda: [0, 600_000])  # env steps of the kept levels
+    snapshots: PPOTrainConfig = field(default_factory=PPOTrainConfig)  # the re-run's settings (sp's)
+    fcp_seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])  # whose PPO_SP levels FCP plays with
+    fcp_with_biased: bool = False  # FCP's population also holds the seed's own biased partners
+    fcp: PPOTrainConfig = field(default_factory=PPOTrainConfig)
+    bias_defs: dict[str, BiasConfig] = field(default_factory=dict)  # every defined bias, by name (conf/bias/)
+    biases: list[str] = field(default_factory=list)  # the biased partners to train, by name
+    biased: PPOTrainConfig = field(default_factory=PPOTrainConfig)
+    br_clusters: list[ClusterConfig] = field(default_factory=list)  # one best response per cluster of seed s's models
+    br: PPOTrainConfig = field(default_factory=PPOTrainConfig)
+    cpus_per_member: float = 1.0  # Ray CPUs per biased or best-response learner trained in parallel
+
+    def __post_init__(self) -> None:
+        if self.cpus_per_member <= 0:
+            raise ValueError(f"population.cpus_per_member must be positive, got {self.cpus_per_member}")
+
+
+@dataclass
 class PipelineConfig:
     """``bnash pipeline``: data, every training run, then both experiments, for one or more seeds.
 
@@ -356,6 +443,7 @@ class PipelineConfig:
     noop: PopulationConfig = field(default_factory=PopulationConfig)
     bc: BCTrainConfig = field(default_factory=BCTrainConfig)
     ppo_bc: PPOTrainConfig = field(default_factory=PPOTrainConfig)
+    population: PartnerPopulationConfig = field(default_factory=lambda: PartnerPopulationConfig())
     experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
     ray: RayConfig = field(default_factory=RayConfig)
 
@@ -374,6 +462,7 @@ def register_configs() -> None:
     cs.store(name="crossplay_schema", node=CrossplayConfig)
     cs.store(name="train_bc_schema", node=BCTrainConfig)
     cs.store(name="play_schema", node=PlayConfig)
+    cs.store(name="bias_schema", node=BiasConfig)
 
 
 @dataclass

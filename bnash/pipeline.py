@@ -8,6 +8,10 @@ Stages, in order, for each seed s:
 4. BC and H_proxy                          -> ``bc_s<s>.pt``, ``h_proxy_s<s>.pt``
 5. PPO_BC with that BC                     -> ``ppo_bc_s<s>.pt``
 
+and, with ``population.enabled``, the partner-population stages of :mod:`bnash.population_stages`
+(PPO_SP's skill levels, FCP, biased partners, their best responses), in :data:`PHASES`: every
+seed's first phase before any seed's second, as FCP plays with the levels of every seed;
+
 then both experiments over the same seeds, so that episode seed s plays the models of training
 seed s. A stage whose files exist is skipped unless ``overwrite``; a stage cut short (its
 checkpoints are in ``run_root``) resumes. Every stage's config is checked before the first stage
@@ -29,11 +33,15 @@ from bnash.config import BCTrainConfig, PartnerKind, PipelineConfig, PPOTrainCon
 from bnash.data.fetch import check_layouts, fetch_human_data
 from bnash.data.trials import HumanDataError, available_layouts, cache_dir
 from bnash.env.layouts import load_layout
+from bnash.population_stages import MULTI_MEMBER, check_population_stages, population_stage_configs
 from bnash.runtime.ray_session import check_ray_config
-from bnash.train.population import check_population, member_config, member_name, train_population
+from bnash.train.population import check_population, member_config, member_name, train_in_parallel, train_population
 from bnash.train.ppo import PROGRESS_FILE, TrainingError, check_config, train_ppo
 
 STAGES = ("sp", "noop", "bc", "ppo_bc")
+POPULATION_STAGES = ("snapshots", "fcp", "biased", "br")
+# Each phase runs for every seed before the next: FCP (phase 2) plays with every seed's snapshots.
+PHASES = ((*STAGES, "snapshots"), ("fcp", "biased", "br"))
 
 
 def _on_layout(env: Any, layout: str) -> Any:
@@ -78,12 +86,21 @@ def stage_configs(cfg: PipelineConfig, seed: int) -> dict[str, Any]:
         # A human-model stage cut short between its two models trains only the one still missing.
         bc = dataclasses.replace(bc, which=[m for m, f in zip(bc.which, outputs["bc"], strict=True) if not f.is_file()]
                                  or bc.which)
-    return {"sp": sp, "noop": noop, "bc": bc, "ppo_bc": ppo_bc, "outputs": outputs}
+    stages = {"sp": sp, "noop": noop, "bc": bc, "ppo_bc": ppo_bc, "outputs": outputs}
+    if cfg.population.enabled:
+        extra = population_stage_configs(cfg.population, seed, sp.env, models, runs, cfg.overwrite)
+        outputs.update(extra.pop("outputs"))
+        stages.update(extra)
+    return stages
+
+
+def enabled_stages(cfg: PipelineConfig) -> tuple[str, ...]:
+    return (*STAGES, *POPULATION_STAGES) if cfg.population.enabled else STAGES
 
 
 def stages_to_run(cfg: PipelineConfig, stages: dict[str, Any]) -> list[str]:
     """The stages of one seed that run: those with a missing output file, or all with ``overwrite``."""
-    return [s for s in STAGES if cfg.overwrite or not all(f.is_file() for f in stages["outputs"][s])]
+    return [s for s in enabled_stages(cfg) if cfg.overwrite or not all(f.is_file() for f in stages["outputs"][s])]
 
 
 def _check_bc(cfg: BCTrainConfig, data_fetched_later: bool) -> None:
@@ -98,7 +115,10 @@ def _check_bc(cfg: BCTrainConfig, data_fetched_later: bool) -> None:
 
 
 def _check_stage(stage: str, cfg: Any, pending: set[str], data_fetched_later: bool) -> None:
-    if stage == "noop":
+    if stage in MULTI_MEMBER:
+        for member in cfg:
+            check_config(member, pending)
+    elif stage == "noop":
         check_population(cfg, pending)
     elif stage == "bc":
         _check_bc(cfg, data_fetched_later)
@@ -139,10 +159,13 @@ def check_pipeline(cfg: PipelineConfig) -> None:
     fetch_later = _needs_data(cfg)
     if fetch_later:
         check_layouts(_data_layouts(cfg))
-    for seed in cfg.seeds:
-        stages = stage_configs(cfg, seed)
+    if cfg.population.enabled:
+        check_population_stages(cfg.population)
+    per_seed = {seed: stage_configs(cfg, seed) for seed in cfg.seeds}
+    # What any seed's stages write: FCP of one seed plays with the snapshots of the others.
+    pending = {str(f) for stages in per_seed.values() for s in stages_to_run(cfg, stages) for f in stages["outputs"][s]}
+    for seed, stages in per_seed.items():
         run = stages_to_run(cfg, stages)
-        pending = {str(f) for s in run for f in stages["outputs"][s]}
         for stage in run:
             try:
                 _check_stage(stage, stages[stage], pending, fetch_later)
@@ -183,6 +206,13 @@ def _record_stage_time(cfg: PipelineConfig, seed: int, stage: str, seconds: floa
     path.write_text(json.dumps(times, indent=1))
 
 
+def _train_members(cfg: PipelineConfig, kind: str, members: list[PPOTrainConfig]) -> list[dict[str, Any]]:
+    """A multi-member population stage: its learners in parallel on Ray, one MLflow parent run."""
+    params = {"members": [m.name for m in members], "git_commit": tracking.git_commit()}
+    return train_in_parallel(members, cfg.population.cpus_per_member, f"{kind}_population_s{members[0].seed}", kind,
+                             params)
+
+
 def run_pipeline(cfg: PipelineConfig, log: Any = print) -> dict[str, Any]:
     """Run every stage; returns the experiment's results (empty with ``run_experiments=false``)."""
     from bnash.evaluate.experiment import experiment_command
@@ -195,20 +225,26 @@ def run_pipeline(cfg: PipelineConfig, log: Any = print) -> dict[str, Any]:
                          trust_source=cfg.data.trust_source)
     runners: dict[str, Callable[[Any], Any]] = {
         "sp": train_ppo, "noop": train_population, "bc": train_human_models, "ppo_bc": train_ppo,
+        "snapshots": train_ppo, "fcp": train_ppo,
+        "biased": lambda members: _train_members(cfg, "ppo_bias", members),
+        "br": lambda members: _train_members(cfg, "br", members),
     }
-    for seed in cfg.seeds:
-        stages = stage_configs(cfg, seed)
-        run = stages_to_run(cfg, stages)
-        for stage in STAGES:
-            if stage not in run:
-                log(f"[pipeline] seed {seed}: {stage} exists ({', '.join(f.name for f in stages['outputs'][stage])}),"
-                    " skipped")
-                continue
-            resuming = isinstance(stages[stage], PPOTrainConfig) and stages[stage].resume
-            log(f"[pipeline] seed {seed}: {'resuming' if resuming else 'training'} {stage}")
-            started = time.time()
-            runners[stage](stages[stage])
-            _record_stage_time(cfg, seed, stage, time.time() - started, resuming)
+    for phase in PHASES:
+        for seed in cfg.seeds:
+            # Built again at each seed's turn: a stage resumes from what the stages before it wrote.
+            stages = stage_configs(cfg, seed)
+            run = stages_to_run(cfg, stages)
+            for stage in (s for s in phase if s in enabled_stages(cfg)):
+                if stage not in run:
+                    log(f"[pipeline] seed {seed}: {stage} exists"
+                        f" ({', '.join(f.name for f in stages['outputs'][stage])}), skipped")
+                    continue
+                members = stages[stage] if stage in MULTI_MEMBER else [stages[stage]]
+                resuming = any(isinstance(m, PPOTrainConfig) and m.resume for m in members)
+                log(f"[pipeline] seed {seed}: {'resuming' if resuming else 'training'} {stage}")
+                started = time.time()
+                runners[stage](stages[stage])
+                _record_stage_time(cfg, seed, stage, time.time() - started, resuming)
     if not cfg.run_experiments:
         return {}
     # The experiment resolves the shipped names in this pipeline's models folder, seed by seed.

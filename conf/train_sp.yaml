@@ -3,6 +3,7 @@ defaults:
   - train_ppo_schema
   - env: cramped_room
   - train: sp
+  - bias: none                # bias=<name> of conf/bias/: a biased partner (hidden-utility self-play)
   - override hydra/job_logging: none
   - override hydra/hydra_logging: none
   - _self_

@@ -17,7 +17,9 @@ its checkpoints are untouched.
 What it does not do: it calls no per-step or per-episode callbacks and runs no env-to-module or
 module-to-env connectors (bnash configures none). It logs the env-runner metrics PPO reads
 (env steps sampled, per sample and lifetime, counted in game steps as the stock runner does for
-multi-agent envs), the episode return, and bnash's ``sparse_return`` and ``shaped_return``.
+multi-agent envs), the episode return, and bnash's ``sparse_return`` and ``shaped_return``; with a
+bias, also ``bias_return``, each game's bias reward summed over its learner seats, apart from the
+team's returns.
 
 Use it with a single-agent PPO config (the learner module is RLlib's default module)::
 
@@ -105,6 +107,7 @@ class BatchedGamesRunner(SingleAgentEnvRunner):
         self._returns = np.zeros(0)  # per learner seat, this episode so far
         self._sparse = np.zeros(0)  # per game
         self._shaped = np.zeros(0)  # per game, both players
+        self._bias = np.zeros(0)  # per game, its learner seats' bias reward
         self._torch_rng = torch.Generator().manual_seed(int(self._seed or 0))
 
     def assert_healthy(self) -> None:
@@ -127,6 +130,8 @@ class BatchedGamesRunner(SingleAgentEnvRunner):
             self._returns += result.rewards
             self._sparse += result.team_sparse
             self._shaped += result.team_shaped
+            if result.bias is not None:
+                np.add.at(self._bias, batch.seat_game, result.bias)
             if result.episode_over:
                 done += self._chunk.episodes(truncated=True, spaces=self._spaces())
                 self._log_episodes()
@@ -162,6 +167,7 @@ class BatchedGamesRunner(SingleAgentEnvRunner):
         self._returns = np.zeros(seats)
         self._sparse = np.zeros(self.env.num_games)
         self._shaped = np.zeros(self.env.num_games)
+        self._bias = np.zeros(self.env.num_games)
 
     def _act(self, obs: np.ndarray, explore: bool, random_actions: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Actions, their log-probabilities and the logits, for every learner seat."""
@@ -190,6 +196,9 @@ class BatchedGamesRunner(SingleAgentEnvRunner):
         for sparse, shaped in zip(self._sparse, self._shaped, strict=True):
             log("sparse_return", float(sparse), reduce="mean", window=METRICS_WINDOW)
             log("shaped_return", float(shaped), reduce="mean", window=METRICS_WINDOW)
+        if len(self.env.settings.bias):
+            for bias in self._bias:
+                log("bias_return", float(bias), reduce="mean", window=METRICS_WINDOW)
         for ret in self._returns:
             log(EPISODE_RETURN_MEAN, float(ret), reduce="mean", window=METRICS_WINDOW)
         log(EPISODE_LEN_MEAN, float(self.env.horizon_steps), reduce="mean", window=METRICS_WINDOW)

@@ -67,10 +67,19 @@ def train_population(cfg: PopulationConfig, log: Any = print) -> list[dict[str, 
     """Train every member in parallel as Ray tasks; Ray must be initialised."""
     members = check_population(cfg)
     params = {"config": dataclasses.asdict(cfg), "git_commit": tracking.git_commit()}
-    tags = {"kind": "ppo_noop_population", "seed": str(cfg.seed)}
-    with tracking.run(cfg.tracking.experiment, f"ppo_noop_population_s{cfg.seed}", params=params, tags=tags,
-                      root=cfg.tracking.root) as parent_id:
-        task = ray.remote(num_cpus=cfg.cpus_per_member, max_retries=0)(_train_member)
+    return train_in_parallel(members, cfg.cpus_per_member, f"ppo_noop_population_s{cfg.seed}", "ppo_noop_population",
+                             params, log)
+
+
+def train_in_parallel(members: list[PPOTrainConfig], cpus_per_member: float, run_name: str, kind: str,
+                      params: dict[str, Any], log: Any = print) -> list[dict[str, Any]]:
+    """Train ``members`` (checked) in parallel as Ray tasks under one MLflow parent run named
+    ``run_name``; Ray must be initialised. Returns each member's :func:`train_ppo` summary."""
+    first = members[0]
+    tags = {"kind": kind, "seed": str(first.seed)}
+    with tracking.run(first.tracking.experiment, run_name, params=params, tags=tags,
+                      root=first.tracking.root) as parent_id:
+        task = ray.remote(num_cpus=cpus_per_member, max_retries=0)(_train_member)
         log(f"training {len(members)} members in parallel on Ray: {[m.name for m in members]}")
         results = ray.get([task.remote(m, parent_id) for m in members])
         for r in results:

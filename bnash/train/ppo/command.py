@@ -17,7 +17,7 @@ from bnash.env.layouts import load_layout
 from bnash.train.ppo.checkpoint import Progress, start_run_dir
 from bnash.train.ppo.checks import check_config
 from bnash.train.ppo.errors import TrainingError
-from bnash.train.ppo.loop import Checkpoints, MlflowMetrics, ppo_iterations, progress_bar
+from bnash.train.ppo.loop import Checkpoints, MlflowMetrics, Snapshots, ppo_iterations, progress_bar
 from bnash.train.ppo.outputs import POLICY_FILE, copy_export, evaluate_with_partner, export_policy, write_run_files
 from bnash.train.ppo.rllib_config import build_rllib_config, init_learner_from
 
@@ -39,11 +39,12 @@ def train_ppo(cfg: PPOTrainConfig, parent_run_id: str | None = None, log: Any = 
         with tracking.run(cfg.tracking.experiment, cfg.name, params=params, tags=tags, root=cfg.tracking.root,
                           parent_run_id=parent_run_id, resume_run_id=start.mlflow_run_id) as run_id:
             began = time.time()
+            snapshots = Snapshots(algo, cfg, start, log)
             checkpoints = Checkpoints(algo, cfg, start, run_id)
             metrics = MlflowMetrics(run_id, checkpoints)
             with progress_bar(cfg, start) as progress:
                 for iteration in ppo_iterations(algo, cfg, start):
-                    for callback in (checkpoints, metrics, progress):
+                    for callback in (snapshots, checkpoints, metrics, progress):
                         callback(iteration)
             env_steps = checkpoints.progress.env_steps
             policy = export_policy(algo, cfg, Path(cfg.run_dir) / POLICY_FILE, env_steps, cfg.name)

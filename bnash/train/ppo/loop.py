@@ -7,6 +7,8 @@ share of the episodes) for the env steps so far; after it, the iteration's numbe
 
 - :class:`Checkpoints` writes a hashed checkpoint every ``checkpoint_every_iterations`` and after
   the last iteration (:func:`bnash.train.ppo.checkpoint.write_checkpoint`);
+- :class:`Snapshots` keeps the learner as a policy file at each point of ``snapshot_at`` (the
+  skill levels of Fictitious Co-Play), before the checkpoint that passes it;
 - :class:`MlflowMetrics` sends MLflow the iterations the last checkpoint holds. A resumed run redoes
   the iterations after its checkpoint, so logging only committed ones logs every step exactly once;
 - :func:`progress_bar`, a tqdm bar over the env steps (its ETA included).
@@ -28,6 +30,7 @@ from bnash import tracking
 from bnash.config import PPOTrainConfig
 from bnash.train.multiagent_env import set_partner_share_on_runner, set_shaping_factor_on_runner
 from bnash.train.ppo.checkpoint import Progress, write_checkpoint
+from bnash.train.ppo.outputs import export_policy, snapshot_name, snapshot_path
 from bnash.train.ppo.rllib_config import learner_module_id, partner_share
 
 
@@ -108,6 +111,8 @@ def ppo_iterations(algo: Any, cfg: PPOTrainConfig, start: Progress) -> Iterator[
         steps_this_iteration, env_steps, number = max(0, sampled - env_steps), sampled, number + 1
         metrics = iteration_metrics(result, module_id)
         metrics["train/shaping_factor"] = factor
+        if cfg.bias.active:  # the bias reward, apart from the team's sparse and shaped returns
+            metrics["train/bias_return"] = _metric(result, "env_runners", "bias_return")
         if cfg.partner.kind != "self_play":
             metrics["train/partner_share"] = share
         metrics["train/env_steps_per_s"] = steps_this_iteration / max(seconds, 1e-9)
@@ -133,6 +138,34 @@ class Checkpoints:
             done = Progress(it.number, it.env_steps, it.elapsed_s, list(self.history), self.progress.mlflow_run_id,
                             self.progress.checkpoint_sha256)
             self.progress = write_checkpoint(self.algo, self.cfg, done)
+
+
+class Snapshots:
+    """Skill levels: the learner as a policy file at the first iteration that reaches each point of
+    ``snapshot_at`` (a point of 0 is the starting weights, kept before the first iteration).
+
+    A resumed run keeps the snapshots its checkpoint had passed and writes the others again: those
+    of iterations after the checkpoint came from iterations it redoes.
+    """
+
+    def __init__(self, algo: Any, cfg: PPOTrainConfig, start: Progress, log: Callable[[str], Any] = print) -> None:
+        self.algo, self.cfg, self.log = algo, cfg, log
+        self.pending = sorted(p for p in cfg.snapshot_at if not (p <= start.env_steps and start.env_steps > 0
+                                                                 and snapshot_path(cfg, p).is_file()))
+        if self.pending and self.pending[0] == 0 and start.env_steps == 0:
+            self._write(0)
+
+    def _write(self, point: int, env_steps: int = 0) -> None:
+        path = snapshot_path(self.cfg, point)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        export_policy(self.algo, self.cfg, path, env_steps, snapshot_name(self.cfg.name, point),
+                      extra={"snapshot_of": self.cfg.name, "snapshot_at": point})
+        self.pending.remove(point)
+        self.log(f"[{self.cfg.name}] snapshot at {env_steps:,} env steps: {path}")
+
+    def __call__(self, it: Iteration) -> None:
+        for point in [p for p in self.pending if p <= it.env_steps]:
+            self._write(point, it.env_steps)
 
 
 class MlflowMetrics:

@@ -26,7 +26,7 @@ POLICY_FILE = "policy.pt"  # the trained learner in run_dir, as a Ray-free polic
 
 def partner_policy(cfg: PPOTrainConfig) -> Policy | None:
     """The training partner as a bnash policy (for evaluation), or None for self-play."""
-    if cfg.partner.kind == "self_play":
+    if cfg.partner.kind in ("self_play", "population"):
         return None
     if not 0.0 <= cfg.partner.noop_prob <= 1.0:
         raise TrainingError(f"partner.noop_prob must be in [0, 1], got {cfg.partner.noop_prob}")
@@ -39,8 +39,37 @@ def partner_policy(cfg: PPOTrainConfig) -> Policy | None:
     return NoopPartner(base, cfg.partner.noop_prob) if cfg.partner.noop_prob > 0 else base
 
 
-def export_policy(algo: Any, cfg: PPOTrainConfig, path: Path, env_steps: int, name: str) -> TorchPolicy:
-    """Write the learner's network as a Ray-free policy file and return it loaded back."""
+def snapshot_name(name: str, env_steps: int) -> str:
+    """``<name>_at<steps>``, the steps in thousands where whole (``ppo_sp_at600k``, ``ppo_sp_at0``)."""
+    steps = f"{env_steps // 1000}k" if env_steps and env_steps % 1000 == 0 else str(env_steps)
+    return f"{name}_at{steps}"
+
+
+def snapshot_path(cfg: PPOTrainConfig, env_steps: int) -> Path:
+    """Where the snapshot of ``cfg``'s learner at ``env_steps`` goes."""
+    folder = Path(cfg.snapshot_dir) if cfg.snapshot_dir else Path(cfg.run_dir) / "snapshots"
+    return folder / f"{snapshot_name(cfg.name, env_steps)}_s{cfg.seed}.pt"
+
+
+def partners_metadata(cfg: PPOTrainConfig) -> dict[str, Any]:
+    """Who the learner trained with, as the exported policy's metadata says it: the partner's kind,
+    the partner files by name (a population's with their draw weights), and the bias."""
+    partner = cfg.partner
+    files = [partner.policy] if partner.kind == "fixed" and partner.policy else list(partner.population)
+    meta: dict[str, Any] = {"partner": str(partner.kind), "noop_prob": partner.noop_prob,
+                            "partners": [Path(f).stem for f in files]}
+    if partner.kind == "population":
+        weights = list(partner.weights) or [1.0] * len(files)
+        meta["partner_weights"] = [w / sum(weights) for w in weights]
+    if cfg.bias.active:
+        meta["bias"] = {"name": cfg.bias.name, "reward": dict(cfg.bias.reward), "pot": cfg.bias.pot}
+    return meta
+
+
+def export_policy(algo: Any, cfg: PPOTrainConfig, path: Path, env_steps: int, name: str,
+                  extra: dict[str, Any] | None = None) -> TorchPolicy:
+    """Write the learner's network as a Ray-free policy file and return it loaded back; ``extra`` is
+    added to its metadata."""
     module = learner_module(algo, cfg)
     net = PolicyNet(module.net.spec)
     net.load_state_dict({k: v.detach().cpu() for k, v in module.net.state_dict().items()})
@@ -52,9 +81,10 @@ def export_policy(algo: Any, cfg: PPOTrainConfig, path: Path, env_steps: int, na
         "env_steps": int(env_steps),
         "git_commit": tracking.git_commit(),
         "runner": str(cfg.train.runner),
-        "partner": str(cfg.partner.kind),
-        "noop_prob": cfg.partner.noop_prob,
+        **partners_metadata(cfg),
+        "init_from": Path(cfg.init_from).stem if cfg.init_from else None,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        **(extra or {}),
     }
     save_policy(path, net, encoding, name=name, kind=cfg.kind, metadata=metadata)
     return load_policy(path)
@@ -64,9 +94,28 @@ def evaluate_with_partner(cfg: PPOTrainConfig, policy: Policy) -> tuple[float, f
     """Mean ± standard error of the sparse return of ``policy`` with its training partner (itself in
     self-play) over ``eval_episodes`` episodes, half in each seat (it trained in both), seeded by
     ``cfg.seed``."""
+    layout, rng = load_layout(cfg.env.layout), np.random.default_rng(cfg.seed)
+    if cfg.partner.kind == "population":
+        return mean_and_stderr(population_returns(cfg, policy, rng))
     partner = partner_policy(cfg) or policy
-    return mean_and_stderr(sparse_returns_in_both_seats(load_layout(cfg.env.layout), policy, partner,
-                                                        cfg.eval_episodes, np.random.default_rng(cfg.seed)))
+    return mean_and_stderr(sparse_returns_in_both_seats(layout, policy, partner, cfg.eval_episodes, rng))
+
+
+def population_returns(cfg: PPOTrainConfig, policy: Policy, rng: np.random.Generator) -> np.ndarray:
+    """Sparse returns of ``policy`` with every population member: ``eval_episodes`` in all, shared
+    out in proportion to the draw weights (at least 2 per member, one in each seat)."""
+    members = cfg.partner.population
+    weights = np.asarray(list(cfg.partner.weights) or [1.0] * len(members), dtype=np.float64)
+    counts = np.maximum(2, np.round(cfg.eval_episodes * weights / weights.sum())).astype(int)
+    layout = load_layout(cfg.env.layout)
+    returns = []
+    for path, count, weight in zip(members, counts, weights, strict=True):
+        if weight <= 0:
+            continue
+        member = load_policy(path)
+        partner = NoopPartner(member, cfg.partner.noop_prob) if cfg.partner.noop_prob > 0 else member
+        returns.append(sparse_returns_in_both_seats(layout, policy, partner, int(count), rng))
+    return np.concatenate(returns)
 
 
 def write_run_files(cfg: PPOTrainConfig, run_id: str, history: list[dict[str, float]]) -> None:

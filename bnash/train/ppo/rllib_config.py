@@ -5,6 +5,7 @@ Two ways to sample (``train.runner``):
 - ``batched`` (the default): single-agent PPO on every learner seat. bnash's
   :class:`~bnash.train.batched_runner.BatchedGamesRunner` steps all of a runner's games in one call
   and plays the frozen partner inside its batch; the learner is RLlib's default module.
+  A population partner and a bias reward exist on this path only.
 - ``rllib``: RLlib's stock multi-agent runner, one env per game. Self-play maps both agents to one
   shared module. With a partner, ``agent_0`` is the learner and ``agent_1`` the frozen partner (an
   inference-only module, not in ``policies_to_train``).
@@ -119,8 +120,13 @@ def _batched_sampling(config: PPOConfig, cfg: PPOTrainConfig, partner_path: str 
     """Single-agent PPO on every learner seat; the partner plays inside the runner's :class:`GameBatch`."""
     p = cfg.train
     env_config = _env_config(cfg)
-    if cfg.partner.kind != "self_play":
+    if cfg.partner.kind == "population":
+        env_config |= {"partner_population": list(cfg.partner.population), "partner_weights": list(cfg.partner.weights),
+                       "partner_noop_prob": cfg.partner.noop_prob}
+    elif cfg.partner.kind != "self_play":
         env_config |= {"partner_policy": partner_path, "partner_noop_prob": cfg.partner.noop_prob}
+    if cfg.bias.active:
+        env_config |= {"bias": dict(cfg.bias.reward), "bias_pot": cfg.bias.pot}
     return (
         config.environment(env=BATCHED_ENV, env_config=env_config)
         .env_runners(

@@ -1,0 +1,4 @@
+# No bias: the team's reward only.
+name: none
+reward: {}
+pot: null
