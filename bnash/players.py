@@ -27,7 +27,7 @@ from bnash.bayes_nash.types import TypeSpec, default_type_spec, load_types
 from bnash.config import PlayerConfig, PlayerKind
 from bnash.env.constants import DEFAULT_HORIZON_STEPS
 from bnash.policies.base import Policy
-from bnash.policies.registry import NOOP_SPEC, SHIPPED_NAMES, SHIPPED_NOOP, resolve_policy
+from bnash.policies.registry import NOOP_SPEC, is_model_name, resolve_policy
 
 PLAYER_KINDS = tuple(k.value for k in PlayerKind)
 
@@ -136,7 +136,7 @@ def shipped_names(cfg: PlayerConfig) -> list[str]:
     for s in specs:
         while (noop := NOOP_SPEC.match(s)) is not None:  # noop(<base>,<p>) needs its base
             s = noop["base"]
-        if s in SHIPPED_NAMES or SHIPPED_NOOP.match(s):
+        if is_model_name(s):
             names.append(s)
     return sorted(set(names))
 

@@ -3,7 +3,9 @@
 A policy spec is one of:
 
 - a shipped model name: ``ppo_sp``, ``ppo_noop<p>`` (p in 0, 0.25, 0.5, 0.75, 1), ``bc``,
-  ``h_proxy``, ``ppo_bc``; it resolves to ``bnash/models/<layout>/<name>_s<seed>.pt``;
+  ``h_proxy``, ``ppo_bc``, or a model of the pipeline's partner-population stages (``fcp``,
+  ``ppo_sp_at<steps>``, ``ppo_bias_<bias>``, ``br_<cluster>``); it resolves to
+  ``bnash/models/<layout>/<name>_s<seed>.pt``;
 - a baseline: ``random``, ``stay``;
 - a noop wrapper: ``noop(<spec>,<p>)``, e.g. ``noop(ppo_sp,0.75)``, the partner PPO_noop^p
   trains with;
@@ -28,6 +30,13 @@ SHIPPED_NAMES = ("ppo_sp", "ppo_noop0", "ppo_noop0.25", "ppo_noop0.5", "ppo_noop
 BASELINES = ("random", "stay")
 NOOP_SPEC = re.compile(r"^noop\((?P<base>.+),\s*(?P<p>[0-9.]+)\)$")
 SHIPPED_NOOP = re.compile(r"^ppo_noop(?P<p>[0-9.]+)$")
+# The partner-population stages' models (bnash/population_stages.py), named by seed as the others.
+POPULATION_MODEL = re.compile(r"^(fcp|ppo_sp_at\d+k?|ppo_bias_\w+|br_\w+)$")
+
+
+def is_model_name(spec: str) -> bool:
+    """Whether ``spec`` names a model that resolves to ``<models>/<layout>/<spec>_s<seed>.pt``."""
+    return spec in SHIPPED_NAMES or bool(SHIPPED_NOOP.match(spec)) or bool(POPULATION_MODEL.match(spec))
 
 
 class UnknownPolicyError(ValueError):
@@ -60,7 +69,7 @@ def resolve_policy(spec: str, layout: str, seed: int = 0, models_dir: str | Path
     if noop:
         p = float(noop["p"])
         return NoopPartner(resolve_policy(noop["base"], layout, seed, models_dir), p, name=f"noop({noop['base']},{p:g})")
-    if spec in SHIPPED_NAMES or SHIPPED_NOOP.match(spec):
+    if is_model_name(spec):
         path = shipped_path(spec, layout, seed, models_dir)
         if not path.is_file():
             raise UnknownPolicyError(
@@ -75,7 +84,8 @@ def resolve_policy(spec: str, layout: str, seed: int = 0, models_dir: str | Path
     if "." in spec and re.fullmatch(r"[A-Za-z_][\w.]*\.[A-Za-z_]\w*", spec):
         return _import_policy(spec, layout)
     raise UnknownPolicyError(
-        f"unknown policy {spec!r}; give a shipped model ({', '.join(SHIPPED_NAMES)}), a baseline"
+        f"unknown policy {spec!r}; give a shipped model ({', '.join(SHIPPED_NAMES)}; fcp, ppo_sp_at<steps>,"
+        f" ppo_bias_<bias>, br_<cluster>), a baseline"
         f" ({', '.join(BASELINES)}), noop(<policy>,<p>), a .pt policy file, or a package.module.ClassName"
     )
 
