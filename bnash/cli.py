@@ -42,7 +42,13 @@ _HYDRA_FULL_ERROR = "HYDRA_FULL_ERROR"  # Hydra's switch: raise a failed composi
 
 
 def _to_object(cfg: DictConfig) -> object:
-    return OmegaConf.to_object(cfg)
+    """The typed config; a value a schema's range check (``__post_init__``) refuses ends the command
+    with its one line."""
+    try:
+        return OmegaConf.to_object(cfg)
+    except ValueError as err:
+        command = sys.argv[0] if sys.argv and sys.argv[0].startswith("bnash") else "bnash"  # main() sets it
+        sys.exit(f"{command}: {err}")
 
 
 @hydra.main(config_path=CONF_DIR, config_name="data_fetch", version_base="1.3")

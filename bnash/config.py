@@ -171,6 +171,14 @@ class RayConfig:
     temp_dir: str | None = None  # Ray's session folder; None: Ray's default
 
 
+def check_snapshot_points(points: list[int], key: str) -> None:
+    """Env steps at which to keep a learner: each >= 0, none twice."""
+    if any(p < 0 for p in points):
+        raise ValueError(f"{key} must list env steps >= 0, got {list(points)}")
+    if len(set(points)) != len(points):
+        raise ValueError(f"{key} repeats a point: {list(points)}")
+
+
 @dataclass
 class PPOTrainConfig:
     """``bnash train sp``: one PPO learner (self-play or with a fixed partner)."""
@@ -197,10 +205,7 @@ class PPOTrainConfig:
     snapshot_dir: str | None = None  # where snapshots go, as <name>_at<steps>_s<seed>.pt; None: run_dir/snapshots
 
     def __post_init__(self) -> None:
-        if any(s < 0 for s in self.snapshot_at):
-            raise ValueError(f"snapshot_at must list env steps >= 0, got {list(self.snapshot_at)}")
-        if len(set(self.snapshot_at)) != len(self.snapshot_at):
-            raise ValueError(f"snapshot_at repeats a point: {list(self.snapshot_at)}")
+        check_snapshot_points(self.snapshot_at, "snapshot_at")
 
 
 @dataclass
@@ -419,6 +424,9 @@ class PartnerPopulationConfig:
     cpus_per_member: float = 1.0  # Ray CPUs per biased or best-response learner trained in parallel
 
     def __post_init__(self) -> None:
+        check_snapshot_points(self.snapshot_at, "population.snapshot_at")
+        if not self.snapshot_at:
+            raise ValueError("population.snapshot_at is empty: give the env steps of the skill levels, e.g. [0, 600000]")
         if self.cpus_per_member <= 0:
             raise ValueError(f"population.cpus_per_member must be positive, got {self.cpus_per_member}")
 

@@ -54,7 +54,8 @@ def check_population_stages(pop: PartnerPopulationConfig) -> None:
     """The stages' own settings: bias names, clusters, seeds. One line naming what is wrong.
 
     Raises:
-        ValueError: an undefined bias (listing those defined), an empty cluster, no snapshot point.
+        ValueError: an undefined bias (listing those defined), an empty or unnamed cluster, no FCP
+            seed (``snapshot_at`` is checked by its schema).
     """
     unknown = [b for b in pop.biases if b not in pop.bias_defs]
     if unknown:
@@ -62,10 +63,6 @@ def check_population_stages(pop: PartnerPopulationConfig) -> None:
                          f" {', '.join(sorted(pop.bias_defs)) or 'none'}")
     if len(set(pop.biases)) != len(pop.biases):
         raise ValueError(f"population.biases repeats a bias: {pop.biases}")
-    if not pop.snapshot_at:
-        raise ValueError("population.snapshot_at is empty: give the env steps of the skill levels, e.g. [0, 600000]")
-    if any(p < 0 for p in pop.snapshot_at) or len(set(pop.snapshot_at)) != len(pop.snapshot_at):
-        raise ValueError(f"population.snapshot_at must list distinct env steps >= 0, got {pop.snapshot_at}")
     if not pop.fcp_seeds:
         raise ValueError("population.fcp_seeds is empty: give the seeds whose PPO_SP levels FCP plays with")
     names = [c.name for c in pop.br_clusters]

@@ -67,11 +67,6 @@ class GameBatchSettings:
     bias: tuple[float, ...] = ()  # reward per event, in EVENTS order; empty: no bias
     bias_pot: int | None = None
 
-    @property
-    def partner_policy(self) -> str | None:
-        """The one frozen partner's file (None for a population or none)."""
-        return self.partner_policies[0] if len(self.partner_policies) == 1 else None
-
 
 def check_weights(weights: Any, count: int, where: str) -> tuple[float, ...]:
     """``count`` draw weights, none negative and summing to a positive number, normalised.

@@ -79,6 +79,7 @@ def test_pipeline_checks_every_stage_before_the_first(tmp_path: Path) -> None:
          "bnash evaluate: Error merging override agent.kind=magic: Invalid value 'magic', expected one of [policy, bayes_nash]"),
         (["experiment", "bayes_nash.leaf_value=oracle"], "Invalid value 'oracle', expected one of [none, critic]"),
         (["experiment", "bayes_nash.depth=3"], "Key 'depth' not in 'BayesNashOverrides'"),
+        (["train", "sp", "snapshot_at=[600,-1]"], "bnash train sp: snapshot_at must list env steps >= 0, got [600, -1]"),
         (["train", "sp", "partner.kind=both"], "Invalid value 'both', expected one of [self_play, fixed, population]"),
         (["evaluate", "episodes_per_seed=many"], "Value 'many' of type 'str' could not be converted to Integer"),
     ],
