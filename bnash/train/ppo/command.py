@@ -48,10 +48,10 @@ def train_ppo(cfg: PPOTrainConfig, parent_run_id: str | None = None, log: Any = 
                         callback(iteration)
             env_steps = checkpoints.progress.env_steps
             policy = export_policy(algo, cfg, Path(cfg.run_dir) / POLICY_FILE, env_steps, cfg.name)
-            mean, stderr = evaluate_with_partner(cfg, policy)
+            mean, stderr, episodes = evaluate_with_partner(cfg, policy)
             tracking.log_metrics(run_id, {"eval/sparse_return": mean, "eval/sparse_return_stderr": stderr}, step=env_steps)
             log(f"[{cfg.name}] eval with its training partner: sparse return {mean:.1f} ± {stderr:.1f}"
-                f" ({cfg.eval_episodes} episodes)")
+                f" ({episodes} episodes)")
             write_run_files(cfg, run_id, checkpoints.history)
             return {"name": cfg.name, "run_id": run_id, "policy_path": copy_export(cfg, log), "env_steps": env_steps,
                     "eval_sparse_return": mean, "eval_sparse_return_stderr": stderr, "wall_clock_s": time.time() - began}

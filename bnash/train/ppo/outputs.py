@@ -90,15 +90,16 @@ def export_policy(algo: Any, cfg: PPOTrainConfig, path: Path, env_steps: int, na
     return load_policy(path)
 
 
-def evaluate_with_partner(cfg: PPOTrainConfig, policy: Policy) -> tuple[float, float]:
+def evaluate_with_partner(cfg: PPOTrainConfig, policy: Policy) -> tuple[float, float, int]:
     """Mean ± standard error of the sparse return of ``policy`` with its training partner (itself in
-    self-play) over ``eval_episodes`` episodes, half in each seat (it trained in both), seeded by
-    ``cfg.seed``."""
+    self-play, every member of a population) over ``eval_episodes`` episodes, half in each seat (it
+    trained in both), seeded by ``cfg.seed``; and the number of episodes played."""
     layout, rng = load_layout(cfg.env.layout), np.random.default_rng(cfg.seed)
     if cfg.partner.kind == "population":
-        return mean_and_stderr(population_returns(cfg, policy, rng))
-    partner = partner_policy(cfg) or policy
-    return mean_and_stderr(sparse_returns_in_both_seats(layout, policy, partner, cfg.eval_episodes, rng))
+        returns = population_returns(cfg, policy, rng)
+    else:
+        returns = sparse_returns_in_both_seats(layout, policy, partner_policy(cfg) or policy, cfg.eval_episodes, rng)
+    return (*mean_and_stderr(returns), len(returns))
 
 
 def population_returns(cfg: PPOTrainConfig, policy: Policy, rng: np.random.Generator) -> np.ndarray:
