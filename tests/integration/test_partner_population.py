@@ -104,6 +104,9 @@ def test_train_sp_refuses_bad_members_and_weights_in_one_line(tmp_path: Path) ->
     _fails([*common, f"partner.population=[{sp},{sp}]", "partner.weights=[1,-2]"],
            "partner.weights [1.0, -2.0] must be numbers >= 0 with a positive sum")
     _fails([*common, f"partner.population=[{sp}]", "partner.weights=[0]"], "partner.weights [0.0] must be numbers")
+    _fails([*common, f"partner.population=[{sp}]", "train.runner=rllib"],
+           "partner.kind=population needs train.runner=batched")
+    _fails([*common[:2], "bias=server", "train.runner=rllib", *common[3:]], "bias 'server' needs train.runner=batched")
     assert not (tmp_path / "run").exists()
 
 
