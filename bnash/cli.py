@@ -307,10 +307,7 @@ def tracking_serve(cfg: DictConfig) -> None:
 
     from bnash.runtime.tracking_server import DB_URI_ENV, TrackingServer, TrackingServerError
 
-    try:
-        conf = _to_object(cfg)
-    except ValueError as err:  # a range check of the schema
-        sys.exit(f"bnash tracking serve: {err}")
+    conf = _to_object(cfg)
     assert isinstance(conf, TrackingServeConfig)
     server = TrackingServer(Path(conf.state_dir), conf.host, conf.port, os.environ.get(DB_URI_ENV) or None,
                             conf.workers, conf.default_permission.value, conf.pg_user, conf.postgres_bin)
