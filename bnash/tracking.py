@@ -51,7 +51,7 @@ _HEALTH_TIMEOUT_S = 5.0  # a tracking server that does not answer /health in thi
 _MAX_SEARCH = 50_000  # MLflow's largest page of a search
 _ready: set[str] = set()  # tracking URIs this process has created (if needed) and healed
 _servers_checked: set[str] = set()  # tracking servers that answered this process, with its credentials
-_experiment_ids: dict[tuple[str, str], str] = {}  # (tracking URI, experiment name) -> id, found or made here
+_experiment_ids: dict[tuple[str, str], str] = {}  # (server URI, experiment name) -> id, found or made here
 COMMIT_ENV = "BNASH_GIT_COMMIT"  # the driver's commit, for jobs whose shipped copy of the code has no .git
 
 
@@ -249,8 +249,9 @@ def experiment_id(name: str, root: str | Path = DEFAULT_ROOT) -> str:
         assert found is not None
     if found.tags.get(EXPERIMENT_KIND_TAG) != EXPERIMENT_KIND:  # made by an older bnash
         client.set_experiment_tag(found.experiment_id, EXPERIMENT_KIND_TAG, EXPERIMENT_KIND)
-    _experiment_ids[uri, name] = str(found.experiment_id)
-    return _experiment_ids[uri, name]
+    if _is_server(root):  # one lookup a process: over HTTP it is a round trip per job of a sweep
+        _experiment_ids[uri, name] = str(found.experiment_id)
+    return str(found.experiment_id)
 
 
 def git_commit() -> str:

@@ -18,7 +18,7 @@ SCHEMAS = {
     "train_ppo_bc": config.PPOTrainConfig, "train_noop": config.PopulationConfig,
     "train_partners": config.TrainPartnersConfig, "train_bc": config.BCTrainConfig, "evaluate": config.EvaluateConfig,
     "experiment": config.ExperimentConfig, "pipeline": config.PipelineConfig, "play": config.PlayConfig,
-    "crossplay": config.CrossplayConfig,
+    "crossplay": config.CrossplayConfig, "tracking_serve": config.TrackingServeConfig,
 }
 
 
@@ -31,6 +31,11 @@ def _compose(name: str, overrides: list[str] | None = None) -> object:
 
 def test_every_primary_config_has_a_schema() -> None:
     assert sorted(p.stem for p in Path(CONF_DIR).glob("*.yaml")) == sorted(SCHEMAS)
+
+
+def test_tracking_serve_refuses_a_port_that_is_not_one() -> None:
+    with pytest.raises(ValueError, match="port 70000"):
+        _compose("tracking_serve", ["port=70000"])
 
 
 @pytest.mark.parametrize("name", sorted(SCHEMAS))
