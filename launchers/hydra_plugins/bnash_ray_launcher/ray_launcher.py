@@ -368,6 +368,9 @@ class BnashRayLauncher(Launcher):
         if not self.ship_code:
             return env_vars, JobContext(secrets=secrets_from_env())
         env_vars.pop(DATA_ENV, None)  # the driver's data folder: each node gets its own copy instead
+        # The job-level runtime_env sets PYTHONPATH to the shipped folders; a task-level one (a
+        # driver's absolute path, from runtime_env_vars) would replace it and lose the shipped code.
+        env_vars.pop("PYTHONPATH", None)
         from bnash import tracking
 
         env_vars[tracking.COMMIT_ENV] = tracking.git_commit()  # the shipped copy has no .git to ask
