@@ -40,6 +40,7 @@ from bnash.runtime.tracking_server import PASSWORD_ENV, USERNAME_ENV, mask_uri
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_ROOT = PROJECT_ROOT / "mlruns"
 _MAX_PARAM_CHARS = 6000  # MLflow's limit on one param value
+_MAX_RUN_NAME_CHARS = 250  # the width of MLflow's runs.name column
 OWNER_HOST_TAG = "bnash.owner_host"  # the machine of the process that holds the run open
 OWNER_PID_TAG = "bnash.owner_pid"  # its pid
 OWNER_ID_TAG = "bnash.owner_id"  # boot id and start time of that process: a reused pid is not the owner
@@ -331,7 +332,8 @@ def open_run(
                 client.set_tag(resume_run_id, key, value)
             client.update_run(resume_run_id, status="RUNNING")
         return resume_run_id
-    run_id = str(client.create_run(exp, run_name=run_name, tags=all_tags).info.run_id)
+    # MLflow's runs table holds 250 characters of a name: SQLite lets more through, PostgreSQL refuses them.
+    run_id = str(client.create_run(exp, run_name=run_name[:_MAX_RUN_NAME_CHARS], tags=all_tags).info.run_id)
     if params:
         log_params(run_id, params)
     return run_id

@@ -29,6 +29,7 @@ from bnash.runtime.tracking_server import PASSWORD_ENV, USERNAME_ENV, TrackingSe
 pytestmark = pytest.mark.slow
 
 REPO = Path(__file__).resolve().parents[2]
+HERE = Path(__file__).resolve().parent
 BNASH = Path(sys.executable).with_name("bnash")
 WHY_NOT = netns_available()
 if WHY_NOT is not None:
@@ -149,12 +150,19 @@ def test_tracking_server_refuses_a_client_without_credentials(setup: Setup, tmp_
 
 
 def test_sweep_survives_a_lost_node(setup: Setup, tmp_path: Path) -> None:
-    """6 jobs on 2 worker nodes, one node's raylet SIGKILLed while both run a job: every job ends
+    """6 jobs on 2 worker nodes, one node's raylet SIGKILLed while both hold a job: every job ends
     FINISHED exactly once, under one parent run, none left RUNNING; the workers see none of the
     checkout, so the jobs ran on shipped code, models and data."""
     jobs = "ppo_sp,ppo_noop0.5,ppo_noop0.75"
-    driver = subprocess.Popen(setup.cluster.in_netns(setup.cluster.head, _sweep_args(setup, tmp_path / "sweep", jobs)),
-                              env=setup.env(), cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # The partner holds every job before its first move while the file exists, so that both nodes
+    # are surely busy when one is killed (free cores run these jobs in a second or two). Its module
+    # ships from the driver's PYTHONPATH, as a user's plug-in does.
+    hold = tmp_path / "hold"
+    hold.touch()
+    args = [*_sweep_args(setup, tmp_path / "sweep", jobs), "partner._target_=user_partner.Holding",
+            f"+partner.params.hold={hold}", "+partner.params.block=true"]
+    driver = subprocess.Popen(setup.cluster.in_netns(setup.cluster.head, args), env=setup.env(PYTHONPATH=str(HERE)),
+                              cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     killed = None
     deadline = time.monotonic() + 600
     try:
@@ -165,8 +173,9 @@ def test_sweep_survives_a_lost_node(setup: Setup, tmp_path: Path) -> None:
             except OSError:
                 continue  # the experiment does not exist yet
             # Both worker nodes busy (the head takes no jobs): the one killed has a job in flight.
-            if "FINISHED" in statuses and statuses.count("RUNNING") == 2:
+            if statuses.count("RUNNING") == 2:
                 killed = setup.cluster.kill_node(setup.cluster.nodes[2])
+                hold.unlink()  # the other jobs may go on
         output, _ = driver.communicate(timeout=max(deadline - time.monotonic(), 1))
     finally:
         if driver.poll() is None:
