@@ -51,18 +51,10 @@ USER = "bench"
 
 def _rss_mb(pid: int) -> float:
     """Resident memory of ``pid`` and its descendants (the driver and its Ray helpers), in MB."""
-    from bnash.runtime.procfs import PPID, live_processes
+    from bnash.runtime.procfs import with_descendants
 
-    table = live_processes()
-    family, grown = {pid}, True
-    while grown:
-        grown = False
-        for p, fields in table.items():
-            if p not in family and int(fields[PPID]) in family:
-                family.add(p)
-                grown = True
     total = 0
-    for p in family:
+    for p in with_descendants({pid}):
         try:
             for line in Path(f"/proc/{p}/status").read_text().splitlines():
                 if line.startswith("VmRSS:"):

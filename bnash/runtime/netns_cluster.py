@@ -31,19 +31,12 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from bnash.runtime.procfs import PPID, live_processes
+from bnash.runtime.procfs import cmdline, live_processes, with_descendants
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 SCRIPTS = PROJECT_ROOT / "launchers" / "cluster"
 RAY_PORT = 6379
 _START_TIMEOUT_S = 180.0
-
-
-def _cmdline(pid: int) -> str:
-    try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-    except OSError:
-        return ""
 
 
 def netns_available() -> str | None:
@@ -209,21 +202,12 @@ class NetnsCluster:
     def pids_under(session_dir: Path) -> list[int]:
         """The processes whose command line names ``session_dir`` (a node's Ray session folder), and
         their descendants (Ray's workers rename themselves ``ray::...``)."""
-        parents = {pid: int(fields[PPID]) for pid, fields in live_processes().items()}
         marker = str(session_dir)
-        found = {pid for pid in parents if marker in _cmdline(pid)}
-        grown = True
-        while grown:
-            grown = False
-            for pid, ppid in parents.items():
-                if pid not in found and ppid in found:
-                    found.add(pid)
-                    grown = True
-        return sorted(found)
+        return sorted(with_descendants({pid for pid in live_processes() if marker in cmdline(pid)}))
 
     def raylet_pid(self, node: Node) -> int | None:
         for pid in self.node_pids(node):
-            if _cmdline(pid).split(" ", 1)[0].endswith("/raylet"):
+            if cmdline(pid).split(" ", 1)[0].endswith("/raylet"):
                 return pid
         return None
 

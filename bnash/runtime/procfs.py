@@ -41,3 +41,25 @@ def live_processes() -> dict[int, list[str]]:
             if fields is not None and fields[STATE] not in GONE_STATES:
                 table[int(entry.name)] = fields
     return table
+
+
+def cmdline(pid: int) -> str:
+    """The command line of ``pid``, its arguments joined by spaces; "" if it is gone (or unreadable)."""
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
+def with_descendants(roots: set[int]) -> set[int]:
+    """``roots`` and every live process below them."""
+    children: dict[int, list[int]] = {}
+    for pid, fields in live_processes().items():
+        children.setdefault(int(fields[PPID]), []).append(pid)
+    found, todo = set(roots), list(roots)
+    while todo:
+        for child in children.get(todo.pop(), []):
+            if child not in found:
+                found.add(child)
+                todo.append(child)
+    return found

@@ -39,9 +39,10 @@ from pathlib import Path
 from typing import Any
 
 import bnash
+from bnash.runtime.tracking_server import PASSWORD_ENV, USERNAME_ENV
 
 DATA_ENV = "BNASH_DATA_DIR"
-SECRET_ENV = ("MLFLOW_TRACKING_USERNAME", "MLFLOW_TRACKING_PASSWORD")  # what MLflow's client reads
+SECRET_ENV = (USERNAME_ENV, PASSWORD_ENV)  # the tracking account, as MLflow's client reads it
 BNASH_PACKAGE = Path(bnash.__file__).resolve().parent
 # Left out of every shipped folder, beside what .gitignore lists (Ray's own rule).
 SHIP_EXCLUDES = ["**/__pycache__", "**/.mypy_cache", "**/.ruff_cache", "**/.pytest_cache", "**/.hypothesis", ".git",
@@ -141,7 +142,7 @@ def job_runtime_env(working_dir: str | Path, extra_py_modules: Sequence[str] = (
     relative_path: list[str] = []
     for module in [BNASH_PACKAGE, *_plugin_dirs()]:
         if _inside(module.parent, work):  # importable from the job's copy of working_dir: no second upload
-            relative_path.append(str(module.parent.relative_to(work)) if module.parent != work else ".")
+            relative_path.append(str(module.parent.relative_to(work)))  # "." for work itself
         else:
             py_modules.append(str(module))
     for entry in filter(None, (pythonpath if pythonpath is not None else os.environ.get("PYTHONPATH", "")).split(":")):
@@ -149,7 +150,7 @@ def job_runtime_env(working_dir: str | Path, extra_py_modules: Sequence[str] = (
         if not folder.is_dir():
             raise ShippingError(f"PYTHONPATH entry {entry!r} is not a folder: it cannot ship with the jobs")
         if _inside(folder, work):
-            relative_path.append(str(folder.relative_to(work)) if folder != work else ".")
+            relative_path.append(str(folder.relative_to(work)))
         else:
             py_modules += [str(p) for p in sorted(folder.iterdir()) if _is_module(p)]
     for extra in extra_py_modules:

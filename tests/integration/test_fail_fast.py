@@ -6,22 +6,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-import ray
 from budgets import TINY_PPO
+from refusals import fails_in_one_line as _fails
 
-from bnash.cli import main
 from bnash.policies.registry import shipped_path
-
-
-def _fails(args: list[str], message: str) -> str:
-    was_running = ray.is_initialized()
-    with pytest.raises(SystemExit) as err:
-        main(args)
-    text = str(err.value)
-    assert message in text, text
-    assert "\n" not in text.strip() and "Traceback" not in text  # one line
-    assert ray.is_initialized() == was_running  # no Ray was started for it
-    return text
 
 
 def test_train_partners_checks_the_population_before_training_ppo_sp(tmp_path: Path) -> None:

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import ray
 import torch
 from budgets import TINY_PPO
+from refusals import fails_in_one_line as _fails
 
 from bnash.cli import main
 from bnash.env import constants as C
@@ -79,16 +79,6 @@ def test_a_bias_reward_is_added_to_the_seat_that_earns_it_and_reported_apart() -
 def test_bad_population_input_is_one_line(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"partner_weights' \[1.0, -1.0\] must be numbers >= 0 with a positive sum"):
         GameBatch({"layout": LAYOUT, "partner_population": ["a", "b"], "partner_weights": [1.0, -1.0]}, 2)
-
-
-def _fails(args: list[str], message: str) -> None:
-    was_running = ray.is_initialized()
-    with pytest.raises(SystemExit) as err:
-        main(args)
-    text = str(err.value)
-    assert message in text, text
-    assert "\n" not in text.strip() and "Traceback" not in text
-    assert ray.is_initialized() == was_running
 
 
 def test_train_sp_refuses_bad_members_and_weights_in_one_line(tmp_path: Path) -> None:

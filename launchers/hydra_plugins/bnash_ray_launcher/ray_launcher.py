@@ -274,7 +274,6 @@ class BnashRayLauncher(Launcher):
             sys.exit(f"hydra.launcher: {err}")
         if self.ship_code:
             self._check_nodes()  # a node of another version stops the sweep here, before any run opens
-            self.milestones["nodes_checked_s"] = time.time()
 
     def _init_ray(self) -> Callable[[], None] | None:
         """Start or join Ray unless it is already up; returns how to stop what this launcher started."""
