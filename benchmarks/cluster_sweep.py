@@ -13,8 +13,8 @@ data only. Needs root and ``ip netns``.
 Per-job overhead is each job's wall time as the driver sees it (submitted to returned, from the
 launcher's ``launcher_timings.json``) minus the job's own time (its episodes, ``eval/episodes_s``).
 Start-up is from the sweep's parent run opening to the first job's submission, and from the driver
-process's start. Writes ``cluster_sweep.json`` and ``cluster_sweep.md`` under ``--out`` and ends with
-one JSON line.
+process's start. Writes ``cluster_sweep.json``, ``cluster_sweep.md``, the driver's log and the JSON
+line under ``--out`` (``benchmarks/results/cluster_sweep/``) and ends with that JSON line.
 """
 
 from __future__ import annotations
@@ -41,8 +41,9 @@ from typing import Any
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from bnash.runtime.netns_cluster import NetnsCluster, netns_available  # noqa: E402
+from bnash.runtime.netns_cluster import NetnsCluster, Node, netns_available  # noqa: E402
 from bnash.runtime.tracking_server import PASSWORD_ENV, USERNAME_ENV, TrackingServer  # noqa: E402
+from bnash.tracking import OWNER_PID_TAG  # noqa: E402
 
 BNASH = Path(sys.executable).with_name("bnash")
 EXPERIMENT = "cluster-sweep"
@@ -99,20 +100,19 @@ def _metric(run: dict, key: str) -> float | None:
     return next((float(m["value"]) for m in run["data"].get("metrics", []) if m["key"] == key), None)
 
 
-def run_sweep(cluster: NetnsCluster, url: str, password: str, jobs: int, concurrent: int, kill_at: float,
-              sweep_dir: Path) -> dict[str, Any]:
+def run_sweep(cluster: NetnsCluster, server: TrackingServer, password: str, jobs: int, concurrent: int,
+              kill_at: float, sweep_dir: Path) -> dict[str, Any]:
     """The sweep, its node kill and its driver's memory; returns the raw figures."""
     horizons = jobs // 4  # 2 agents x 2 partners x this many horizons
     args = [str(BNASH), "evaluate", "--multirun", "+sweep=smoke", f"hydra.launcher.address={cluster.address}",
             "hydra.launcher.num_cpus_per_job=1", f"hydra.launcher.max_concurrent={concurrent}",
             f"hydra.sweep.dir={sweep_dir}", "hydra.callbacks.mlflow_sweep.name=cluster-sweep",
-            f"tracking.root={url}", f"tracking.experiment={EXPERIMENT}", "agent.kind=policy",
+            f"tracking.root={server.url}", f"tracking.experiment={EXPERIMENT}", "agent.kind=policy",
             "agent.policy=random,stay", "partner.policy=random,stay", f"env.horizon_steps=range(20,{20 + horizons})",
             "seeds=[0]", "episodes_per_seed=2"]
     env = {k: v for k, v in os.environ.items() if not k.startswith(("RAY_", "MLFLOW_"))}
     env |= {"RAY_AUTH_TOKEN_PATH": str(cluster.token_file), USERNAME_ENV: USER, PASSWORD_ENV: password,
             "RAY_USAGE_STATS_ENABLED": "0"}
-    api = Api(url, password)
     started = time.time()
     log = open(sweep_dir.parent / "driver.log", "w")  # noqa: SIM115 - the driver writes it while it runs
     driver = subprocess.Popen(cluster.in_netns(cluster.head, args), env=env, cwd=REPO, stdout=log,
@@ -126,23 +126,41 @@ def run_sweep(cluster: NetnsCluster, url: str, password: str, jobs: int, concurr
             time.sleep(2.0)
 
     threading.Thread(target=watch_memory, daemon=True).start()
-    victim = cluster.nodes[3]
+    node_of: dict[int, Node] = {}  # pid -> worker node, refreshed every few seconds: the kill must be quick
+    refreshed = 0.0
     while driver.poll() is None:
-        time.sleep(2.0)
+        time.sleep(0.2)
         if killed:
             continue
-        try:
-            finished = len(api.runs("tags.kind = 'evaluate' and attributes.status = 'FINISHED'"))
-        except OSError:
+        if time.time() - refreshed > 3.0:
+            node_of = {pid: n for n in cluster.nodes if not n.head for pid in cluster.node_pids(n)}
+            refreshed = time.time()
+        # Straight from the database: a search through the tracking server twice a second would
+        # load it with every finished run's params.
+        counted = server.query("SELECT count(*) FROM runs WHERE status = 'FINISHED' AND name NOT LIKE 'sweep/%'")
+        finished = int(counted) if counted.isdigit() else 0
+        if finished < kill_at * jobs:
             continue
-        if finished >= kill_at * jobs:
+        # The victim is a worker node with a job in flight (its run open, held by a process of the
+        # node), so that a job is lost and must run again elsewhere.
+        owners = server.query("SELECT t.value FROM tags t JOIN runs r ON r.run_uuid = t.run_uuid WHERE"
+                              f" r.status = 'RUNNING' AND t.key = '{OWNER_PID_TAG}' AND r.name NOT LIKE 'sweep/%'")
+        busy = [node_of[int(pid)] for pid in owners.split() if pid.isdigit() and int(pid) in node_of]
+        if busy:
+            victim = busy[0]
             killed = {"node": victim.name, "ip": victim.ip, "raylet_pid": cluster.kill_node(victim),
                       "at_finished": finished, "at_s": round(time.time() - started, 1)}
-            print(f"killed node {victim.name} ({victim.ip}) after {finished} finished jobs", flush=True)
+            print(f"killed node {victim.name} ({victim.ip}), a job in flight, after {finished} finished jobs", flush=True)
     log.close()
     ended = time.time()
     return {"returncode": driver.returncode, "wall_s": ended - started, "started": started, "killed": killed,
             "memory_mb": memory}
+
+
+# Where a job's overhead goes, as the launcher's timings file tells: from its submission to its
+# worker starting it, from there to Hydra's run_job, run_job less the job's own episodes (Hydra's
+# bookkeeping, the command's checks and its tracking calls), and from run_job's end to the driver.
+PHASES = ("dispatch", "worker set-up", "run_job outside the episodes", "return")
 
 
 def sweep_figures(api: Api, sweep_dir: Path, raw: dict[str, Any], jobs: int, server_log: Path) -> dict[str, Any]:
@@ -156,6 +174,7 @@ def sweep_figures(api: Api, sweep_dir: Path, raw: dict[str, Any], jobs: int, ser
     timings = json.loads((sweep_dir / "launcher_timings.json").read_text())
     by_run = {r["info"]["run_id"]: r for r in children}
     overhead_ms, own_s = [], []
+    phases: dict[str, list[float]] = {phase: [] for phase in PHASES}
     for row, timing in zip(results["rows"], timings["jobs"], strict=True):
         run = by_run.get(row["run_id"])
         episodes_s = _metric(run, "eval/episodes_s") if run else None
@@ -163,6 +182,11 @@ def sweep_figures(api: Api, sweep_dir: Path, raw: dict[str, Any], jobs: int, ser
             continue
         own_s.append(episodes_s)
         overhead_ms.append(1000 * (timing["returned_s"] - timing["submitted_s"] - episodes_s))
+        if "worker_started_s" in timing:  # the last attempt's, from the worker's clock (the same machine's)
+            phases["dispatch"].append(timing["worker_started_s"] - timing["submitted_s"])
+            phases["worker set-up"].append(timing["run_job_s"] - timing["worker_started_s"])
+            phases["run_job outside the episodes"].append(timing["run_job_end_s"] - timing["run_job_s"] - episodes_s)
+            phases["return"].append(timing["returned_s"] - timing["run_job_end_s"])
     submitted = [t["submitted_s"] for t in timings["jobs"]]
     returned = [t["returned_s"] for t in timings["jobs"] if "returned_s" in t]
     steady_s = max(returned) - min(submitted)
@@ -176,6 +200,8 @@ def sweep_figures(api: Api, sweep_dir: Path, raw: dict[str, Any], jobs: int, ser
         "other_runs": sum(r["info"]["status"] not in ("RUNNING", "FINISHED") for r in children),
         "parent_runs": len(parents), "parent_status": parent["info"]["status"], "sweep_exit_code": raw["returncode"],
         "reruns": sum(_tag(r, "bnash.attempt", "1") != "1" for r in children),
+        "jobs_resubmitted": sum(t.get("attempts", 1) > 1 for t in timings["jobs"]),
+        "overhead_phases_ms_median": {k: round(1000 * statistics.median(v), 1) for k, v in phases.items() if v},
         "jobs_per_minute": round(60 * expected / steady_s, 1), "jobs_per_minute_with_start_up": round(
             60 * expected / raw["wall_s"], 1),
         "overhead_ms_median": round(statistics.median(overhead_ms), 1),
@@ -252,7 +278,8 @@ def markdown(figures: dict[str, Any], writers: dict[str, Any], setup: dict[str, 
         f" {setup['worker_cpus']} logical CPU each, every one in its own network namespace, working folder and mount"
         " namespace (the checkout hidden but for its venv). MLflow's basic-auth server on PostgreSQL, artifacts"
         f" proxied. {figures['jobs']} `bnash evaluate` jobs (random or stay, with random or stay, 2 episodes),"
-        f" {setup['concurrent']} in flight. Node {kill.get('node')} ({kill.get('ip')}) SIGKILLed (its raylet) after"
+        f" {setup['concurrent']} in flight. Node {kill.get('node')} ({kill.get('ip')}), with a job in flight, SIGKILLed"
+        " (its raylet, then every other process of the node) after"
         f" {kill.get('at_finished')} jobs had finished. Run on {setup['date']}; {setup['note']}", "",
         "| figure | value |", "| --- | --- |",
     ]
@@ -263,6 +290,9 @@ def markdown(figures: dict[str, Any], writers: dict[str, Any], setup: dict[str, 
                 "wall_s"):
         lines.append(f"| {key} | {figures[key]} |")
     lines += ["", f"Launcher milestones (s after the parent run opened): {figures['launcher_milestones_s']}.", "",
+              "Where the overhead goes, median ms per job (from the launcher's `launcher_timings.json`):"
+              f" {figures['overhead_phases_ms_median']}. Jobs submitted again after their node was lost:"
+              f" {figures['jobs_resubmitted']}.", "",
               "## 32 concurrent writers", "",
               "Each writer process: a run, 10 params, 10 metric steps, a 1 KB artifact, the run ended (23 writes), all"
               " released at once by a barrier.", "",
@@ -281,7 +311,8 @@ def main() -> None:
     parser.add_argument("--kill-at", type=float, default=0.4, help="share of jobs finished when a node is killed")
     parser.add_argument("--writers", type=int, default=32)
     parser.add_argument("--note", default="", help="what else ran on the machine")
-    parser.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results")
+    parser.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "cluster_sweep")
+    parser.add_argument("--keep-timings", type=Path, default=None, help="copy the launcher's per-job timings here")
     args = parser.parse_args()
     why_not = netns_available()
     if why_not is not None:
@@ -302,16 +333,19 @@ def main() -> None:
             print(f"tracking server at {url}", flush=True)
             sweep_dir = base / "sweep" / "jobs"
             sweep_dir.parent.mkdir(parents=True)
-            raw = run_sweep(cluster, url, password, args.jobs, args.concurrent, args.kill_at, sweep_dir)
+            raw = run_sweep(cluster, server, password, args.jobs, args.concurrent, args.kill_at, sweep_dir)
             figures = sweep_figures(Api(url, password), sweep_dir, raw, args.jobs, base / "tracking" / "mlflow_server.log")
+            if args.keep_timings:
+                shutil.copy(sweep_dir / "launcher_timings.json", args.keep_timings)
             print(json.dumps(figures, indent=1), flush=True)
             writers = {"tracking server (PostgreSQL)": concurrent_writers(url, args.writers, password)}
             writers["SQLite folder (the default)"] = concurrent_writers(str(base / "sqlite_store"), args.writers,
                                                                         password)
     finally:
         server.stop()
-        shutil.copy(base / "sweep" / "driver.log", args.out / "cluster_sweep_driver.log") if (
-            base / "sweep" / "driver.log").is_file() and args.out.is_dir() else None
+        if (base / "sweep" / "driver.log").is_file():
+            args.out.mkdir(parents=True, exist_ok=True)
+            shutil.copy(base / "sweep" / "driver.log", args.out / "driver.log")
         shutil.rmtree(base, ignore_errors=True)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "cluster_sweep.json").write_text(json.dumps({"setup": setup, "sweep": figures, "writers": writers},
@@ -324,6 +358,7 @@ def main() -> None:
              "tracking_server_errors": figures["tracking_server_errors"],
              "writers_errors_server": writers["tracking server (PostgreSQL)"]["errors"],
              "writers_errors_sqlite": writers["SQLite folder (the default)"]["errors"]}
+    (args.out / "json_line.txt").write_text(json.dumps(line) + "\n")
     print(json.dumps(line))
 
 

@@ -112,15 +112,41 @@ def _fail_fast(command: str, check: Callable[[], T]) -> T:
         sys.exit(f"bnash {command}: {err}")
 
 
+def _sweep_job() -> tuple[str | None, str | None]:
+    """In a sweep's job: its key (its overrides) and the sweep's parent run; else (None, None)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    from bnash import sweeps
+
+    hydra_cfg = HydraConfig.get()
+    if hydra_cfg.mode is None or hydra_cfg.mode.name != "MULTIRUN":
+        return None, None
+    return sweeps.job_key(list(hydra_cfg.overrides.task)), sweeps.parent_run_id()
+
+
 def _train_single(command: str, cfg: DictConfig) -> None:
+    """A PPO training command; in a sweep, one keyed job that a re-run resumes (bnash.train.ppo.sweep_job)."""
     from bnash.runtime.ray_session import ray_session
     from bnash.train.ppo import check_config, train_ppo
+    from bnash.train.ppo.sweep_job import end_replaced, plan_job
 
     conf = _to_object(cfg)
     assert isinstance(conf, PPOTrainConfig)
-    _fail_fast(command, lambda: check_config(conf))
+    job_key, parent_run_id = _sweep_job()
+    plan = None
+    if job_key is not None and parent_run_id is not None:
+        checked = conf
+        plan = _fail_fast(command, lambda: plan_job(checked, job_key, parent_run_id))
+        if plan.done_run_id is not None:
+            print(f"skipping {conf.name}: an earlier attempt's run {plan.done_run_id} FINISHED")
+            return
+        conf = plan.cfg
+    else:
+        _fail_fast(command, lambda: check_config(conf))
     with ray_session(conf.ray, conf.torch_threads):
-        summary = train_ppo(conf)
+        summary = train_ppo(conf, parent_run_id=parent_run_id, tags=plan.tags if plan else None)
+    if plan is not None:
+        end_replaced(plan)
     print(f"{summary['name']}: {summary['policy_path']}")
 
 
@@ -196,9 +222,7 @@ def _check_evaluation(conf: EvaluateConfig | ExperimentConfig | CrossplayConfig)
 
 @hydra.main(config_path=CONF_DIR, config_name="evaluate", version_base="1.3")
 def evaluate(cfg: DictConfig) -> None:
-    from hydra.core.hydra_config import HydraConfig
 
-    from bnash import sweeps
     from bnash.evaluate.experiment import check_players, evaluate_command, evaluate_players
     from bnash.runtime.ray_session import ray_session
 
@@ -210,11 +234,9 @@ def evaluate(cfg: DictConfig) -> None:
         check_players(conf.env.layout, list(evaluate_players(conf)), conf.seeds, conf.episodes_per_seed)
 
     _fail_fast("evaluate", check)
-    hydra_cfg = HydraConfig.get()
-    in_sweep = hydra_cfg.mode is not None and hydra_cfg.mode.name == "MULTIRUN"
-    job_key = sweeps.job_key(list(hydra_cfg.overrides.task)) if in_sweep else None
-    with ray_session(conf.ray) if conf.parallel and not in_sweep else contextlib.nullcontext():
-        summary = evaluate_command(conf, job_key=job_key, parent_run_id=sweeps.parent_run_id())
+    job_key, parent_run_id = _sweep_job()
+    with ray_session(conf.ray) if conf.parallel and job_key is None else contextlib.nullcontext():
+        summary = evaluate_command(conf, job_key=job_key, parent_run_id=parent_run_id)
     print(json.dumps(summary))
 
 

@@ -168,6 +168,15 @@ def parent_run_id() -> str | None:
     return os.environ.get(PARENT_ENV) or None
 
 
+def job_attempt() -> int | None:
+    """Which attempt of its job this sweep job is, when its launcher says (the bnash Ray launcher
+    does); None when not known, e.g. under Hydra's basic launcher."""
+    from bnash.runtime.shipping import ATTEMPT_ENV
+
+    value = os.environ.get(ATTEMPT_ENV, "")
+    return int(value) if value.isdigit() else None
+
+
 def job_tags(job_key: str) -> dict[str, str]:
     """The tags that identify a sweep job's run."""
     return {JOB_KEY_TAG: job_key, JOB_HASH_TAG: hashlib.sha1(job_key.encode()).hexdigest()}
@@ -185,9 +194,16 @@ def finished_job(experiment: str, job_key: str, root: str) -> str | None:
     return runs[0].info.run_id if runs else None
 
 
-def job_run(experiment: str, parent_run_id: str, job_key: str, root: str) -> tracking.RunRecord | None:
+def job_run(experiment: str, parent_run_id: str, job_key: str, root: str,
+            continuing: bool = False) -> tracking.RunRecord | None:
     """The run of job ``job_key`` under the sweep's parent run, if an attempt opened one: the newest,
-    FINISHED first. A job re-run after its node died finds its first attempt's run here."""
+    FINISHED first. A job re-run after its node died finds its first attempt's run here.
+
+    The first attempt of a job (:func:`job_attempt` is 1) of a new sweep has none and does not ask;
+    one of a sweep ``continuing`` an earlier one (``skip_finished``, which reopens its parent) asks.
+    """
+    if job_attempt() == 1 and not continuing:
+        return None
     runs = tracking.run_records(experiment, f"tags.`mlflow.parentRunId` = '{parent_run_id}' and"
                                 f" tags.{JOB_HASH_TAG} = '{job_tags(job_key)[JOB_HASH_TAG]}'", root)
     return max(runs, key=lambda r: (r.status == "FINISHED", r.start_s)) if runs else None

@@ -31,11 +31,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from bnash.runtime.tracking_server import NO_TELEMETRY, PASSWORD_ENV, USERNAME_ENV, mask_uri
+
+# Before mlflow is imported: MLflow 3 sends usage telemetry from every client unless told not to.
+os.environ.update({k: v for k, v in NO_TELEMETRY.items() if k not in os.environ})
+
 import mlflow
 from filelock import FileLock
 from mlflow.tracking import MlflowClient
-
-from bnash.runtime.tracking_server import PASSWORD_ENV, USERNAME_ENV, mask_uri
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_ROOT = PROJECT_ROOT / "mlruns"
@@ -53,16 +56,20 @@ _MAX_SEARCH = 50_000  # MLflow's largest page of a search
 _ready: set[str] = set()  # tracking URIs this process has created (if needed) and healed
 _servers_checked: set[str] = set()  # tracking servers that answered this process, with its credentials
 _experiment_ids: dict[tuple[str, str], str] = {}  # (server URI, experiment name) -> id, found or made here
+# run id -> artifact URI, for the runs this process created: MLflow's client would ask the server
+# for each run once (a GET per job of a sweep) to learn what create_run already said.
+_artifact_uris: dict[str, str] = {}
 COMMIT_ENV = "BNASH_GIT_COMMIT"  # the driver's commit, for jobs whose shipped copy of the code has no .git
 
 
-def _is_server(root: str | Path) -> bool:
+def is_server(root: str | Path) -> bool:
+    """Whether ``root`` is the URL of a tracking server (else a folder)."""
     return str(root).startswith(("http://", "https://"))
 
 
 def tracking_uri(root: str | Path = DEFAULT_ROOT) -> str:
     """The SQLite tracking URI for a tracking folder, or ``root`` itself if it is a server URL."""
-    if _is_server(root):
+    if is_server(root):
         return str(root)
     root = Path(root).resolve()
     root.mkdir(parents=True, exist_ok=True)
@@ -109,7 +116,7 @@ def check_root(root: str | Path) -> None:
     a folder that is or can be made, or a server that answers and takes this process's credentials
     (checked in a few seconds, where MLflow's own client would retry for minutes). A database URI
     is refused: bnash logs to a database through a server, which proxies the artifacts too."""
-    if _is_server(root):
+    if is_server(root):
         if str(root) not in _servers_checked:  # once a process: a sweep's worker runs many jobs
             _check_server(str(root))
             _servers_checked.add(str(root))
@@ -129,7 +136,7 @@ def check_root(root: str | Path) -> None:
 
 def _store_lock(root: str | Path) -> contextlib.AbstractContextManager[Any]:
     """A file lock beside a local store (none for a server, which serialises its own writes)."""
-    if _is_server(root):
+    if is_server(root):
         return contextlib.nullcontext()
     return FileLock(str(Path(root).resolve() / ".mlflow.db.lock"), timeout=_LOCK_TIMEOUT_S)
 
@@ -243,14 +250,14 @@ def experiment_id(name: str, root: str | Path = DEFAULT_ROOT) -> str:
     found = client.get_experiment_by_name(name)
     if found is None:
         # A tracking server keeps artifacts where it was told to; a local folder keeps them in it.
-        location = None if _is_server(root) else (Path(root).resolve() / "artifacts" / name).as_uri()
+        location = None if is_server(root) else (Path(root).resolve() / "artifacts" / name).as_uri()
         with contextlib.suppress(mlflow.exceptions.MlflowException):  # created meanwhile by a parallel job
             client.create_experiment(name, artifact_location=location, tags={EXPERIMENT_KIND_TAG: EXPERIMENT_KIND})
         found = client.get_experiment_by_name(name)
         assert found is not None
     if found.tags.get(EXPERIMENT_KIND_TAG) != EXPERIMENT_KIND:  # made by an older bnash
         client.set_experiment_tag(found.experiment_id, EXPERIMENT_KIND_TAG, EXPERIMENT_KIND)
-    if _is_server(root):  # one lookup a process: over HTTP it is a round trip per job of a sweep
+    if is_server(root):  # one lookup a process: over HTTP it is a round trip per job of a sweep
         _experiment_ids[uri, name] = str(found.experiment_id)
     return str(found.experiment_id)
 
@@ -333,7 +340,9 @@ def open_run(
             client.update_run(resume_run_id, status="RUNNING")
         return resume_run_id
     # MLflow's runs table holds 250 characters of a name: SQLite lets more through, PostgreSQL refuses them.
-    run_id = str(client.create_run(exp, run_name=run_name[:_MAX_RUN_NAME_CHARS], tags=all_tags).info.run_id)
+    info = client.create_run(exp, run_name=run_name[:_MAX_RUN_NAME_CHARS], tags=all_tags).info
+    run_id = str(info.run_id)
+    _artifact_uris[run_id] = str(info.artifact_uri)
     if params:
         log_params(run_id, params)
     return run_id
@@ -341,6 +350,7 @@ def open_run(
 
 def close_run(run_id: str, status: str = "FINISHED") -> None:
     """End a run with ``status`` (FINISHED, FAILED or KILLED)."""
+    _artifact_uris.pop(run_id, None)
     _retry(lambda: MlflowClient().set_terminated(run_id, status=status))
 
 
@@ -405,7 +415,23 @@ def last_step(run_id: str, metric: str) -> int:
 
 
 def log_artifact(run_id: str, path: str | Path, artifact_path: str | None = None) -> None:
-    _retry(lambda: MlflowClient().log_artifact(run_id, str(path), artifact_path))
+    uri = _artifact_uris.get(run_id)
+    if uri is None or Path(path).is_dir():
+        _retry(lambda: MlflowClient().log_artifact(run_id, str(path), artifact_path))
+        return
+    from mlflow.store.artifact.artifact_repository_registry import get_artifact_repository
+
+    repository = get_artifact_repository(uri, tracking_uri=mlflow.get_tracking_uri())
+    _retry(lambda: repository.log_artifact(str(path), artifact_path))
+
+
+def download_artifact(run_id: str, path: str, destination: str | Path) -> Path | None:
+    """The run's artifact ``path`` downloaded into the folder ``destination``; None if the run has none."""
+    try:
+        found = _retry(lambda: MlflowClient().download_artifacts(run_id, path, str(destination)))
+    except (mlflow.exceptions.MlflowException, OSError):  # no such artifact (a server answers 404)
+        return None
+    return Path(found) if found and Path(found).exists() else None
 
 
 def get_run(run_id: str) -> Any:

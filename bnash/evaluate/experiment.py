@@ -110,7 +110,7 @@ def evaluate_command(cfg: EvaluateConfig, log: Any = print, job_key: str | None 
         if done:
             log(f"skipping {run_name}: run {done} already FINISHED")
             return {"agent": agent.name, "partner": partner.name, "skipped": True, "run_id": done}
-    earlier = (sweeps.job_run(cfg.tracking.experiment, parent_run_id, job_key, cfg.tracking.root)
+    earlier = (sweeps.job_run(cfg.tracking.experiment, parent_run_id, job_key, cfg.tracking.root, cfg.skip_finished)
                if job_key and parent_run_id else None)
     if earlier is not None and earlier.status == "FINISHED":
         log(f"skipping {run_name}: an earlier attempt's run {earlier.run_id} FINISHED")

@@ -171,6 +171,13 @@ class NetnsCluster:
         command = self.in_netns(node, ["unshare", "--mount", "--propagation", "private", "sh", "-c", hide])
         self._run(command, env, node.folder)
 
+    def revive_workers(self) -> None:
+        """Start again every worker node that was killed (its raylet gone), and wait for all nodes."""
+        for node in self.nodes[1:]:
+            if self.raylet_pid(node) is None:
+                self.start_worker(node)
+        self.wait_for_nodes(len(self.nodes))
+
     @staticmethod
     def _run(command: list[str], env: dict[str, str], cwd: Path) -> None:
         done = subprocess.run(command, env=env, cwd=cwd, capture_output=True, text=True, timeout=_START_TIMEOUT_S)
@@ -212,11 +219,16 @@ class NetnsCluster:
         return None
 
     def kill_node(self, node: Node) -> int:
-        """SIGKILL the node's raylet, as a machine that dies would leave it; returns its pid."""
+        """SIGKILL the node's raylet, then every other process of the node, its workers and the jobs
+        they run among them, as a machine that dies would; returns the raylet's pid."""
         pid = self.raylet_pid(node)
         if pid is None:
             raise RuntimeError(f"no raylet found for node {node.name}")
+        others = [p for p in self.node_pids(node) if p != pid]
         os.kill(pid, signal.SIGKILL)
+        for other in others:
+            with contextlib.suppress(OSError):
+                os.kill(other, signal.SIGKILL)
         return pid
 
     def stop(self) -> None:

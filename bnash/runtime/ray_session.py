@@ -32,6 +32,7 @@ import ray
 
 from bnash.config import RayConfig
 from bnash.runtime.ray_watchdog import OWNER_ENV
+from bnash.runtime.shipping import forwarded_env
 
 LOOPBACK = "127.0.0.1"
 _WATCHDOG_EXIT_S = 15.0  # the watchdog's own grace periods, with room to spare
@@ -176,7 +177,7 @@ def ray_session(cfg: RayConfig, torch_threads: int = 1) -> Iterator[None]:
     env_vars = {"OMP_NUM_THREADS": str(torch_threads), "MKL_NUM_THREADS": str(torch_threads)}
     # BNASH_* settings of this process (e.g. BNASH_DATA_DIR) hold in every worker, and so does its
     # PYTHONPATH, so that a user's partner module (partner._target_=...) imports in the workers too.
-    env_vars |= {k: v for k, v in os.environ.items() if k.startswith("BNASH_") or k == "PYTHONPATH"}
+    env_vars |= forwarded_env() | ({"PYTHONPATH": os.environ["PYTHONPATH"]} if "PYTHONPATH" in os.environ else {})
     runtime_env: dict[str, Any] = {"env_vars": env_vars}
     if cfg.address is not None:
         from bnash.runtime.shipping import job_runtime_env

@@ -30,6 +30,7 @@ import hashlib
 import importlib.metadata
 import io
 import os
+import secrets
 import sys
 import tarfile
 import tempfile
@@ -39,15 +40,23 @@ from pathlib import Path
 from typing import Any
 
 import bnash
-from bnash.runtime.tracking_server import PASSWORD_ENV, USERNAME_ENV
+from bnash.runtime.tracking_server import DB_URI_ENV, PASSWORD_ENV, USERNAME_ENV
 
 DATA_ENV = "BNASH_DATA_DIR"
-SECRET_ENV = (USERNAME_ENV, PASSWORD_ENV)  # the tracking account, as MLflow's client reads it
+ATTEMPT_ENV = "BNASH_JOB_ATTEMPT"  # in a sweep job's process: which attempt of the job this is (1, 2, ...)
+CHECKPOINT_KEY_ENV = "BNASH_CHECKPOINT_KEY"  # signs the checkpoints a sweep's training jobs share (hex)
+# What jobs get in their task arguments and never in a runtime_env, which Ray lists: the tracking
+# account, as MLflow's client reads it, and the checkpoint key.
+SECRET_ENV = (USERNAME_ENV, PASSWORD_ENV, CHECKPOINT_KEY_ENV)
 BNASH_PACKAGE = Path(bnash.__file__).resolve().parent
 # Left out of every shipped folder, beside what .gitignore lists (Ray's own rule).
 SHIP_EXCLUDES = ["**/__pycache__", "**/.mypy_cache", "**/.ruff_cache", "**/.pytest_cache", "**/.hypothesis", ".git",
                  "*.egg-info", "benchmarks/results", "docs"]  # the last two: figures and pages no job reads
 _MANIFEST = "human_trials/v1/manifest.json"  # the cache's manifest, relative to a data_dir
+
+
+_unpacked: dict[str, Path] = {}  # sha256 -> the folder this process unpacked it to
+_shared: dict[str, Any] = {}  # in a Ray worker: the objects of shared_objects(), by object ref
 
 
 class ShippingError(ValueError):
@@ -80,15 +89,18 @@ class DataBundle:
         folder); returns that folder. Raises ShippingError if the archive does not match its sha256."""
         from filelock import FileLock
 
+        target = Path(parent or tempfile.gettempdir()) / f"bnash_data_{self.sha256[:16]}"
+        if _unpacked.get(self.sha256) == target and (target / _MANIFEST).is_file():  # checked here for an earlier job
+            return target
         if hashlib.sha256(self.archive).hexdigest() != self.sha256:
             raise ShippingError("the human data shipped with this job does not match its sha256: refusing it")
-        target = Path(parent or tempfile.gettempdir()) / f"bnash_data_{self.sha256[:16]}"
         with FileLock(str(target) + ".lock"):
             if not (target / _MANIFEST).is_file():
                 staging = Path(tempfile.mkdtemp(prefix=target.name + ".", dir=target.parent))
                 with tarfile.open(fileobj=io.BytesIO(self.archive), mode="r:gz") as tar:
                     tar.extractall(staging, filter="data")  # no links, no paths out of staging
                 staging.rename(target)
+        _unpacked[self.sha256] = target
         return target
 
 
@@ -117,9 +129,42 @@ class JobContext:
             os.environ[DATA_ENV] = str(self.data.unpack())
 
 
+def shared_objects(refs: Sequence[Any]) -> list[Any]:
+    """In a Ray worker: the objects behind ``refs``, fetched once per process.
+
+    What every job of a sweep shares (Hydra's globals above all, 30 ms to unpickle) would otherwise
+    be fetched and unpickled again for every job. The cache lives here, in a module the worker
+    imports, because Ray sends the launcher's job function by value, with fresh globals each time.
+    """
+    import ray
+
+    missing = [ref for ref in refs if ref.hex() not in _shared]
+    if missing:
+        if len(_shared) > 16:  # the objects of earlier sweeps this worker served
+            _shared.clear()
+        _shared.update(zip((ref.hex() for ref in missing), ray.get(list(missing)), strict=True))
+    return [_shared[ref.hex()] for ref in refs]
+
+
 def secrets_from_env(environ: Mapping[str, str] | None = None) -> dict[str, str]:
     env = os.environ if environ is None else environ
     return {name: env[name] for name in SECRET_ENV if env.get(name)}
+
+
+def sweep_secrets(environ: Mapping[str, str] | None = None) -> dict[str, str]:
+    """What every job of a sweep receives in its task arguments: the tracking account, and the key
+    that signs the checkpoints its training jobs share (this process's ``BNASH_CHECKPOINT_KEY``, else
+    one made now, for this sweep alone)."""
+    found = secrets_from_env(environ)
+    found.setdefault(CHECKPOINT_KEY_ENV, secrets.token_hex(32))
+    return found
+
+
+def forwarded_env(environ: Mapping[str, str] | None = None) -> dict[str, str]:
+    """This process's ``BNASH_*`` settings, which every job and Ray worker gets in its runtime_env
+    (e.g. ``BNASH_DATA_DIR``): never a secret, nor a lab database's URI, which may hold a password."""
+    env = os.environ if environ is None else environ
+    return {k: v for k, v in env.items() if k.startswith("BNASH_") and k not in SECRET_ENV and k != DB_URI_ENV}
 
 
 def _inside(path: Path, folder: Path) -> bool:

@@ -46,6 +46,9 @@ _START_TIMEOUT_S = 240.0  # ~12 s on free cores; 70 s seen with training on both
 _STOP_GRACE_S = 15.0
 _AUTH_CACHE_TTL_S = 60  # how long a server worker trusts a checked password (see _auth_ini)
 _MIN_PASSWORD_CHARS = 12  # MLflow's basic auth refuses a shorter admin password
+# MLflow 3's clients and server send usage telemetry to MLflow's own servers unless this is set: a
+# research tool sends nothing anywhere it was not told to (and each event costs CPU on every call).
+NO_TELEMETRY = {"MLFLOW_DISABLE_TELEMETRY": "true"}
 
 
 class TrackingServerError(RuntimeError):
@@ -158,11 +161,14 @@ class LocalPostgres:
         for database in (_TRACKING_DB, _AUTH_DB):
             self._ensure_database(database)
 
+    def query(self, database: str, sql: str) -> str:
+        """``sql``'s result in ``database``, unaligned (psql -tA), e.g. ``"1"``; "" if it failed."""
+        psql = [str(self.bin_dir / "psql"), "-h", str(self.socket_dir), "-U", _DB_ROLE, "-d", database, "-tAc", sql]
+        return subprocess.run(self._command(psql), capture_output=True, text=True, cwd="/").stdout.strip()
+
     def _ensure_database(self, name: str) -> None:
-        psql = [str(self.bin_dir / "psql"), "-h", str(self.socket_dir), "-U", _DB_ROLE, "-d", "postgres", "-tAc"]
-        exists = subprocess.run(self._command([*psql, f"SELECT 1 FROM pg_database WHERE datname = '{name}'"]),
-                                capture_output=True, text=True, cwd="/")
-        if exists.stdout.strip() != "1":
+        if self.query("postgres", f"SELECT 1 FROM pg_database WHERE datname = '{name}'") != "1":
+            psql = [str(self.bin_dir / "psql"), "-h", str(self.socket_dir), "-U", _DB_ROLE, "-d", "postgres", "-tAc"]
             self._run([*psql, f"CREATE DATABASE {name}"])
 
     def uri(self, database: str) -> str:
@@ -277,7 +283,7 @@ class TrackingServer:
                     "MLFLOW_FLASK_SERVER_SECRET_KEY": secrets.token_hex(32),
                     "MLFLOW_ENABLE_REMOTE_ASSISTANT": "false",  # no tool of the server host for remote users
                     # The server's job runner (GenAI evaluation jobs: four more processes) has no use here.
-                    "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
+                    "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false", **NO_TELEMETRY}
             mlflow_cli = Path(sys.executable).with_name("mlflow")
             command = ["ip", "netns", "exec", self.netns] if self.netns else []
             command += [str(mlflow_cli), "server", "--app-name", "basic-auth", "--serve-artifacts",
@@ -292,6 +298,17 @@ class TrackingServer:
             self.stop()
             raise
         return self.url
+
+    def query(self, sql: str) -> str:
+        """``sql``'s result in bnash's own tracking database (psql -tA), for figures that would
+        otherwise take a search of every run through the server; "" if it failed.
+
+        Raises:
+            TrackingServerError: the server runs on a lab's database (``db_uri``), not its own.
+        """
+        if self._postgres is None:
+            raise TrackingServerError("query() reads bnash's own PostgreSQL only; this server runs on db_uri")
+        return self._postgres.query(_TRACKING_DB, sql)
 
     def exited(self) -> bool:
         """Whether the MLflow server has exited since :meth:`start`."""

@@ -5,6 +5,7 @@
 # 1.3 CPU seconds per 400-step episode alone, 2.9 with two jobs at once).
 defaults:
   - override /hydra/launcher: bnash_ray
+  - override /hydra/sweeper: bnash_basic  # composes once per choice of config groups, not per job, before the first
 
 hydra:
   mode: MULTIRUN

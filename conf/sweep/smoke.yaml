@@ -3,6 +3,7 @@
 #   bnash evaluate +sweep=smoke
 defaults:
   - override /hydra/launcher: bnash_ray
+  - override /hydra/sweeper: bnash_basic  # composes once per choice of config groups, not per job, before the first
 
 hydra:
   mode: MULTIRUN

@@ -5,6 +5,7 @@
 # with two jobs at once, 2 or 4 types alike).
 defaults:
   - override /hydra/launcher: bnash_ray
+  - override /hydra/sweeper: bnash_basic  # composes once per choice of config groups, not per job, before the first
 
 hydra:
   mode: MULTIRUN

@@ -2,8 +2,8 @@
 
 Run as ``python tests/integration/sweep_app.py --multirun hydra/launcher=bnash_ray x=1,2 fail=false,true``.
 A job with ``fail=true`` raises before writing anything, one with ``crash=true`` kills its own
-process; the others record their overrides and where they ran (process, Ray node, the worker's
-OMP_NUM_THREADS).
+process, one with ``crash_first=true`` does so on its first attempt only; the others record their
+overrides, their attempt and where they ran (process, Ray node, the worker's OMP_NUM_THREADS).
 """
 
 from __future__ import annotations
@@ -26,7 +26,8 @@ class JobFailedOnPurposeError(RuntimeError):
 
 def run(cfg: DictConfig) -> int:
     """The job: fail or crash on request, else write the result file and return 10 * x."""
-    if cfg.crash:
+    attempt = os.environ.get("BNASH_JOB_ATTEMPT")  # set by the bnash Ray launcher
+    if cfg.crash or (cfg.crash_first and attempt == "1"):
         os._exit(3)
     if cfg.fail:
         raise JobFailedOnPurposeError(f"job x={cfg.x} asked to fail")
@@ -38,6 +39,7 @@ def run(cfg: DictConfig) -> int:
         "x": cfg.x,
         "fail": cfg.fail,
         "job_num": hydra_cfg.job.num,
+        "attempt": attempt,
         "pid": os.getpid(),
         "node_id": ray.get_runtime_context().get_node_id() if ray.is_initialized() else None,
         "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),

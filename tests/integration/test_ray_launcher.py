@@ -161,7 +161,8 @@ def running_ray() -> Iterator[None]:
 
 
 def test_launch_returns_job_returns_in_order(running_ray: None, tmp_path: Path) -> None:
-    """launch() on an already running Ray: JobReturns in sweep order, a raise and a dead worker FAILED alone."""
+    """launch() on an already running Ray: JobReturns in sweep order, a raise and a dead worker FAILED alone,
+    a job whose first worker died re-run as attempt 2."""
     import ray
     from hydra import initialize_config_dir
     from hydra._internal.callbacks import Callbacks
@@ -183,12 +184,13 @@ def test_launch_returns_job_returns_in_order(running_ray: None, tmp_path: Path) 
         with initialize_config_dir(config_dir=str(HERE / "sweep_conf"), version_base="1.3", job_name="sweep_app"):
             hydra = GlobalHydra.instance().hydra
             assert hydra is not None
-            overrides = ["hydra/launcher=bnash_ray", "hydra.launcher.max_concurrent=1", f"hydra.sweep.dir={tmp_path}"]
+            overrides = ["hydra/launcher=bnash_ray", "hydra.launcher.max_concurrent=1", "hydra.launcher.max_retries=1",
+                         f"hydra.sweep.dir={tmp_path}"]
             cfg = hydra.compose_config("sweep", overrides, run_mode=RunMode.MULTIRUN, with_log_configuration=False)
             HydraConfig.instance().set_config(cfg)
             context = HydraContext(config_loader=hydra.config_loader, callbacks=Callbacks(cfg))
             launcher = Plugins.instance().instantiate_launcher(hydra_context=context, task_function=sweep_app.run, config=cfg)
-            jobs = [["x=1"], ["x=2", "fail=true"], ["x=3", "crash=true"], ["x=4"]]
+            jobs = [["x=1"], ["x=2", "fail=true"], ["x=3", "crash=true"], ["x=4", "crash_first=true"]]
             returns = launcher.launch(jobs, initial_job_idx=10)
     finally:
         cloudpickle.unregister_pickle_by_value(sweep_app)
@@ -199,8 +201,13 @@ def test_launch_returns_job_returns_in_order(running_ray: None, tmp_path: Path) 
     assert [returns[0].return_value, returns[3].return_value] == [10, 40]
     assert type(returns[1]._return_value).__name__ == "JobFailedOnPurposeError"
     assert isinstance(returns[2]._return_value, ray.exceptions.RayError)  # the task's process died
-    assert [r.hydra_cfg.hydra.job.num for r in returns if r.hydra_cfg is not None] == [10, 11, 12, 13]
+    # A failed job keeps its config, for its report; a completed one's is dropped, to spare the driver's memory.
+    assert [r.hydra_cfg.hydra.job.num for r in returns if r.hydra_cfg is not None] == [11, 12]
     assert sorted(int(p.parent.name) for p in tmp_path.glob("*/result.json")) == [10, 13]
+    attempts = {int(p.parent.name): json.loads(p.read_text())["attempt"] for p in tmp_path.glob("*/result.json")}
+    assert attempts == {10: "1", 13: "2"}
+    timings = json.loads((tmp_path / "launcher_timings.json").read_text())["jobs"]
+    assert [t["attempts"] for t in timings] == [1, 1, 2, 2]  # the crash: its one re-run, then FAILED
 
 
 class _RayNode:

@@ -188,12 +188,133 @@ def test_sweep_survives_a_lost_node(setup: Setup, tmp_path: Path) -> None:
     keys = [next(t["value"] for t in r["data"]["tags"] if t["key"] == "sweep_job_key") for r in children]
     assert len(keys) == 6 and len(set(keys)) == 6, keys  # every job once: no duplicate, none lost
     assert {r["info"]["status"] for r in children} == {"FINISHED"}
-    # Ray re-ran the job that was in flight on the killed node. Its worker may outlive its raylet by
-    # a moment and finish the job first: the re-run then finds that run FINISHED and skips it;
-    # otherwise it continues the run (attempt 2). Either way the job has one run.
-    assert "will be retried" in output, output[-3000:]
-    attempts = [next((t["value"] for t in r["data"]["tags"] if t["key"] == "bnash.attempt"), "1") for r in children]
-    assert "2" in attempts or "an earlier attempt's run" in output, (attempts, output[-3000:])
+    # The launcher ran the job that was in flight on the killed node again, on the other node, where
+    # it continued the run its first attempt had opened (attempt 2): the job has one run.
+    assert "was lost" in output, output[-3000:]
+    attempts = [_tag(r, "bnash.attempt", "1") for r in children]
+    assert "2" in attempts, (attempts, output[-3000:])
+
+
+def _tag(run: dict, key: str, default: str | None = None) -> str | None:
+    return next((t["value"] for t in run["data"].get("tags", []) if t["key"] == key), default)
+
+
+# PPO_SP in 60 short iterations of 1,200 env steps (3 games x 400), a checkpoint after each.
+TRAIN_ITERATIONS, TRAIN_BATCH = 60, 1200
+TRAINING = [f"train.total_env_steps={TRAIN_ITERATIONS * TRAIN_BATCH}", f"train.train_batch_size={TRAIN_BATCH}",
+            "train.minibatch_size=600", "train.num_epochs=1", "train.num_envs_per_env_runner=3",
+            "checkpoint_every_iterations=1", "eval_episodes=1"]
+
+
+def _output_within(driver: subprocess.Popen[str], deadline: float) -> str:
+    """The driver's output once it ends; a test failure with its last lines if it outlives ``deadline``."""
+    try:
+        return driver.communicate(timeout=max(deadline - time.monotonic(), 1))[0]
+    except subprocess.TimeoutExpired:
+        driver.kill()
+        pytest.fail(f"the driver did not end in time:\n{driver.communicate()[0][-4000:]}")
+
+
+def test_training_job_resumes_on_another_node(setup: Setup, tmp_path: Path) -> None:
+    """A training job of a sweep whose node is killed once it has shared a checkpoint: the launcher
+    runs it again on the other node, which fetches the signed checkpoint from the tracking server
+    and resumes the same MLflow run. The run ends FINISHED, the job's only one, every iteration
+    logged once and the last one reached."""
+    setup.cluster.revive_workers()  # both workers: the one the job is not killed on runs it again
+    experiment = "scale-out-train"
+    args = [str(BNASH), "train", "sp", "+sweep=train", f"hydra.launcher.address={setup.cluster.address}",
+            "hydra.launcher.num_cpus_per_job=1", f"hydra.sweep.dir={tmp_path / 'sweep'}", f"tracking.root={setup.url}",
+            f"tracking.experiment={experiment}", "seed=0", *TRAINING]
+    driver = subprocess.Popen(setup.cluster.in_netns(setup.cluster.head, args), env=setup.env(), cwd=REPO,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    killed_at = None
+    deadline = time.monotonic() + 600
+    try:
+        while killed_at is None and time.monotonic() < deadline and driver.poll() is None:
+            time.sleep(0.5)
+            try:
+                runs = setup.runs(experiment, "tags.kind = 'ppo_sp' and attributes.status = 'RUNNING'")
+            except OSError:
+                continue  # the experiment does not exist yet
+            shared = [r for r in runs if _tag(r, "bnash.checkpoint_sha256")]
+            if shared:
+                owner = int(_tag(shared[0], "bnash.owner_pid") or 0)
+                node = next(n for n in setup.cluster.nodes if owner in setup.cluster.node_pids(n))
+                setup.cluster.kill_node(node)
+                killed_at = len(setup.api(f"metrics/get-history?run_id={shared[0]['info']['run_id']}"
+                                          "&metric_key=train/env_steps").get("metrics", []))
+        output = _output_within(driver, deadline)
+    finally:
+        if driver.poll() is None:
+            driver.kill()
+    assert killed_at is not None, f"the job ended before its node could be killed:\n{output[-3000:]}"
+    assert driver.returncode == 0, output[-4000:]
+    assert "resuming run" in output and "from its checkpoint in the tracking server" in output, output[-3000:]
+    runs = setup.runs(experiment, "tags.kind = 'ppo_sp'")
+    assert len(runs) == 1, [(r["info"]["run_id"], r["info"]["status"]) for r in runs]
+    run = runs[0]
+    assert run["info"]["status"] == "FINISHED" and _tag(run, "bnash.attempt") == "2"
+    steps = [int(m["step"]) for m in setup.api(f"metrics/get-history?run_id={run['info']['run_id']}"
+                                                "&metric_key=train/env_steps")["metrics"]]
+    assert sorted(steps) == [TRAIN_BATCH * (i + 1) for i in range(TRAIN_ITERATIONS)]  # each iteration once
+    assert killed_at < TRAIN_ITERATIONS  # the first attempt had not finished when its node died
+
+
+def test_a_shared_checkpoint_is_restored_only_as_signed(setup: Setup, tmp_path: Path,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A checkpoint shared through the tracking server comes back byte for byte with the sweep's
+    key; a manifest changed on the server, an archive swapped there, or another sweep's key are
+    refused before anything is unpacked."""
+    from bnash import tracking
+    from bnash.config import PPOTrainConfig, TrackingConfig
+    from bnash.runtime.shipping import CHECKPOINT_KEY_ENV
+    from bnash.train.ppo import TrainingError
+    from bnash.train.ppo.shared_checkpoint import MANIFEST, RESUME_ARTIFACT_DIR, SharedCheckpoints, fetch_checkpoint
+
+    monkeypatch.setenv(USERNAME_ENV, USER)
+    monkeypatch.setenv(PASSWORD_ENV, PASSWORD)
+    monkeypatch.setenv(CHECKPOINT_KEY_ENV, secrets.token_hex(32))
+    tracking.configure(setup.url)
+    run_id = tracking.open_run("scale-out-checkpoints", "shared", root=setup.url)
+    written = tmp_path / "written"
+    (written / "checkpoint" / "learner").mkdir(parents=True)
+    (written / "checkpoint" / "learner" / "state.pkl").write_bytes(secrets.token_bytes(2048))
+    (written / "progress.json").write_text(json.dumps({"iteration": 3, "mlflow_run_id": run_id}))
+    SharedCheckpoints(run_id, bytes.fromhex(os.environ[CHECKPOINT_KEY_ENV]))(written)
+
+    def fetched(name: str) -> Path:
+        cfg = PPOTrainConfig(run_dir=str(tmp_path / name), tracking=TrackingConfig(root=setup.url))
+        assert fetch_checkpoint(cfg, run_id)
+        return Path(cfg.run_dir)
+
+    restored = fetched("restored")
+    assert (restored / "checkpoint/learner/state.pkl").read_bytes() == (
+        written / "checkpoint/learner/state.pkl").read_bytes()
+    assert json.loads((restored / "progress.json").read_text())["iteration"] == 3
+
+    with monkeypatch.context() as other:
+        other.setenv(CHECKPOINT_KEY_ENV, secrets.token_hex(32))
+        with pytest.raises(TrainingError, match="not signed with this sweep's checkpoint key"):
+            fetched("other_key")
+    # The server's side of things changed by someone without the key: the manifest, then the archive.
+    found = tracking.download_artifact(run_id, f"{RESUME_ARTIFACT_DIR}/{MANIFEST}", tmp_path / "download")
+    assert found is not None
+    manifest = json.loads(found.read_text())
+    changed = tmp_path / "changed" / MANIFEST
+    changed.parent.mkdir()
+    changed.write_text(json.dumps(manifest | {"progress": manifest["progress"] | {"iteration": 99}}))
+    tracking.log_artifact(run_id, changed, RESUME_ARTIFACT_DIR)
+    with pytest.raises(TrainingError, match="not signed"):
+        fetched("changed_manifest")
+    tracking.log_artifact(run_id, found, RESUME_ARTIFACT_DIR)  # the signed manifest back ...
+    swapped = tmp_path / "swapped" / manifest["archive"]
+    swapped.parent.mkdir()
+    swapped.write_bytes(secrets.token_bytes(512))
+    tracking.log_artifact(run_id, swapped, RESUME_ARTIFACT_DIR)  # ... with another archive in its slot
+    with pytest.raises(TrainingError, match="not the one its signed manifest names"):
+        fetched("swapped_archive")
+    assert not (tmp_path / "swapped_archive" / "checkpoint").exists()
+    tracking.close_run(run_id)
 
 
 def test_a_node_of_another_bnash_version_is_refused(setup: Setup, tmp_path: Path) -> None:

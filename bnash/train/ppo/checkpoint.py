@@ -66,11 +66,16 @@ def start_run_dir(cfg: PPOTrainConfig) -> tuple[Progress, Path | None]:
     run_dir = Path(cfg.run_dir)
     if cfg.resume:
         return Progress.read(run_dir), verified_checkpoint(cfg)
+    clear_checkpoints(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    return Progress(), None
+
+
+def clear_checkpoints(run_dir: Path) -> None:
+    """Delete ``run_dir``'s checkpoint folders and progress file (the caller checked it may)."""
     for name in (CHECKPOINT_DIR, _CHECKPOINT_OLD, _CHECKPOINT_NEW):
         shutil.rmtree(run_dir / name, ignore_errors=True)
     (run_dir / PROGRESS_FILE).unlink(missing_ok=True)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    return Progress(), None
 
 
 def check_resumable(cfg: PPOTrainConfig) -> None:

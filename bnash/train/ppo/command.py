@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Mapping
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -20,27 +21,30 @@ from bnash.train.ppo.errors import TrainingError
 from bnash.train.ppo.loop import Checkpoints, MlflowMetrics, Snapshots, ppo_iterations, progress_bar
 from bnash.train.ppo.outputs import POLICY_FILE, copy_export, evaluate_with_partner, export_policy, write_run_files
 from bnash.train.ppo.rllib_config import build_rllib_config, init_learner_from
+from bnash.train.ppo.shared_checkpoint import SharedCheckpoints
 
 
-def train_ppo(cfg: PPOTrainConfig, parent_run_id: str | None = None, log: Any = print) -> dict[str, Any]:
+def train_ppo(cfg: PPOTrainConfig, parent_run_id: str | None = None, log: Any = print,
+              tags: Mapping[str, str] | None = None) -> dict[str, Any]:
     """Train one PPO learner as ``cfg`` says; returns a summary dict. Ray must be initialised.
 
     Check the config, start (a cleared ``run_dir``, or the verified checkpoint with ``resume``), run
     the loop with its callbacks, then export the learner, evaluate it with its training partner and
-    write the run's files.
+    write the run's files. ``tags`` go on the MLflow run beside bnash's own (a sweep job's key).
     """
     check_config(cfg)
     seed_process(cfg)
     start, restore_from = start_run_dir(cfg)
     algo = start_algo(cfg, start, restore_from, log)
     params = {"config": asdict(cfg), "git_commit": tracking.git_commit()}
-    tags = {"kind": cfg.kind, "layout": load_layout(cfg.env.layout).name, "seed": str(cfg.seed)}
+    run_tags = {"kind": cfg.kind, "layout": load_layout(cfg.env.layout).name, "seed": str(cfg.seed), **(tags or {})}
     try:
-        with tracking.run(cfg.tracking.experiment, cfg.name, params=params, tags=tags, root=cfg.tracking.root,
+        with tracking.run(cfg.tracking.experiment, cfg.name, params=params, tags=run_tags, root=cfg.tracking.root,
                           parent_run_id=parent_run_id, resume_run_id=start.mlflow_run_id) as run_id:
             began = time.time()
             snapshots = Snapshots(algo, cfg, start, log)
-            checkpoints = Checkpoints(algo, cfg, start, run_id)
+            shared = SharedCheckpoints.for_run(cfg, run_id, resumed=start.iteration > 0)
+            checkpoints = Checkpoints(algo, cfg, start, run_id, shared)
             metrics = MlflowMetrics(run_id, checkpoints)
             with progress_bar(cfg, start) as progress:
                 for iteration in ppo_iterations(algo, cfg, start):

@@ -22,6 +22,7 @@ import functools
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
@@ -125,10 +126,13 @@ def ppo_iterations(algo: Any, cfg: PPOTrainConfig, start: Progress) -> Iterator[
 
 class Checkpoints:
     """Checkpointing: a hashed checkpoint of ``algo`` every ``checkpoint_every_iterations`` iterations
-    and after the last one, with the history so far; :attr:`progress` is the last one committed."""
+    and after the last one, with the history so far; :attr:`progress` is the last one committed.
+    With ``shared`` (a sweep's job on a tracking server), each is also sent to the run's artifacts,
+    signed, for a re-run of the job on another node."""
 
-    def __init__(self, algo: Any, cfg: PPOTrainConfig, start: Progress, run_id: str) -> None:
-        self.algo, self.cfg = algo, cfg
+    def __init__(self, algo: Any, cfg: PPOTrainConfig, start: Progress, run_id: str,
+                 shared: Callable[[Path], None] | None = None) -> None:
+        self.algo, self.cfg, self.shared = algo, cfg, shared
         self.progress = dataclasses.replace(start, mlflow_run_id=run_id)
         self.history = list(start.history)  # every iteration so far, committed or not
 
@@ -138,6 +142,8 @@ class Checkpoints:
             done = Progress(it.number, it.env_steps, it.elapsed_s, list(self.history), self.progress.mlflow_run_id,
                             self.progress.checkpoint_sha256)
             self.progress = write_checkpoint(self.algo, self.cfg, done)
+            if self.shared is not None:
+                self.shared(Path(self.cfg.run_dir))
 
 
 class Snapshots:

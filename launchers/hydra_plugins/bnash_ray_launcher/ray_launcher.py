@@ -30,11 +30,11 @@ from hydra.core.singleton import Singleton
 from hydra.core.utils import JobReturn, JobStatus, configure_log, filter_overrides, run_job, setup_globals
 from hydra.plugins.launcher import Launcher
 from hydra.types import HydraContext, TaskFunction
+from hydra_plugins.bnash_ray_launcher.composer import JobComposer
 from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 
 log = logging.getLogger(__name__)
 
-_FORWARDED_PREFIX = "BNASH_"
 TIMINGS_FILE = "launcher_timings.json"  # in the sweep folder: each job's submission and return times
 
 
@@ -53,29 +53,38 @@ class BnashRayLauncherConf:
     )
     # Re-runs of a job whose worker process or node died (not of one that raised). A bnash job is
     # keyed by its sweep and overrides, so a re-run continues its MLflow run and never adds a second.
+    # The launcher re-runs it itself (not Ray), so that each attempt knows its number: a first
+    # attempt need not ask the tracking store for an earlier one.
     max_retries: int = 3
     ship_code: bool | None = None  # ship code, plug-ins and human data with each job; None: with an address only
     working_dir: str | None = None  # the folder that ships as the jobs' working folder; None: the driver's
     py_modules: list[str] = field(default_factory=list)  # more module folders or .py files to ship
+    # Each job's .hydra/ folder (its config and overrides) in its job folder, as Hydra writes it;
+    # None: not with shipped code, where that folder is on whichever node ran the job. The job's
+    # config is in its MLflow run either way.
+    job_config_files: bool | None = None
 
 
 ConfigStore.instance().store(group="hydra/launcher", name="bnash_ray", node=BnashRayLauncherConf, provider="bnash")
 
 
-def _execute_job(
-    hydra_context: HydraContext,
-    task_function: TaskFunction,
-    sweep_config: DictConfig,
-    singleton_state: dict[str, Any],
-    context: Any = None,
-) -> JobReturn:
+def _execute_job(shared: tuple[Any, ...], sweep_config: DictConfig, attempt: int = 1) -> tuple[JobReturn, dict[str, Any]]:
     """The body of a job's Ray task: restore Hydra's globals, then ``run_job`` as BasicLauncher does.
 
-    With shipped code the job runs in its copy of the driver's working folder (Ray's working_dir),
-    with the human data and the tracking account of ``context`` (a
-    :class:`bnash.runtime.shipping.JobContext`). Without, it runs in the driver's folder, as under
-    BasicLauncher, so that relative paths in its config mean the same thing.
+    ``shared`` holds the object refs of what every job of the sweep shares: Hydra's context, the task
+    function, Hydra's globals and the job context (a :class:`bnash.runtime.shipping.JobContext`), in
+    a tuple so that Ray hands over the refs, not the objects. With shipped code the job runs in its
+    copy of the driver's working folder (Ray's working_dir), with the human data and the tracking
+    account of the job context. Without, it runs in the driver's folder, as under BasicLauncher, so
+    that relative paths in its config mean the same thing. The job learns its ``attempt`` from
+    ``bnash.runtime.shipping.ATTEMPT_ENV``. Returns the JobReturn, and when and where the task ran.
     """
+    import ray
+
+    from bnash.runtime.shipping import ATTEMPT_ENV, shared_objects
+
+    started_s = time.time()
+    hydra_context, task_function, singleton_state, context = shared_objects(shared)
     setup_globals()
     Singleton.set_state(singleton_state)
     worker_cwd = os.getcwd()
@@ -90,6 +99,8 @@ def _execute_job(
         os.chdir(driver_cwd)
     else:
         log.warning("The driver's folder %s does not exist on this node: the job runs in %s", driver_cwd, worker_cwd)
+    os.environ[ATTEMPT_ENV] = str(attempt)
+    run_job_s = time.time()
     try:
         ret = run_job(
             hydra_context=hydra_context,
@@ -104,8 +115,13 @@ def _execute_job(
         ret = _failed_return(sweep_config, stop)
     finally:
         os.chdir(worker_cwd)
+        os.environ.pop(ATTEMPT_ENV, None)
+    run_job_end_s = time.time()
     _make_shippable(ret)
-    return ret
+    where = {"node_ip": ray.util.get_node_ip_address(), "pid": os.getpid(), "worker_started_s": started_s,
+             "run_job_s": run_job_s,
+             "run_job_end_s": run_job_end_s, "worker_ended_s": time.time()}
+    return ret, where
 
 
 def _make_shippable(ret: JobReturn) -> None:
@@ -167,6 +183,7 @@ class BnashRayLauncher(Launcher):
         ship_code: bool | None = None,
         working_dir: str | None = None,
         py_modules: Sequence[str] | None = None,
+        job_config_files: bool | None = None,
     ) -> None:
         self.address = address
         self.num_cpus = num_cpus
@@ -181,7 +198,10 @@ class BnashRayLauncher(Launcher):
         self.ship_code = address is not None if ship_code is None else ship_code
         self.working_dir = working_dir
         self.py_modules = [str(m) for m in (py_modules or [])]
+        self.job_config_files = not self.ship_code if job_config_files is None else job_config_files
         self.milestones: dict[str, float] = {}  # when the launch reached each of its steps (time.time())
+        self.secrets: dict[str, str] | None = None  # what every job gets in its arguments (see _job_environment)
+        self.composer: JobComposer | None = None
         self.config: DictConfig | None = None
         self.task_function: TaskFunction | None = None
         self.hydra_context: HydraContext | None = None
@@ -222,13 +242,17 @@ class BnashRayLauncher(Launcher):
                 stop_ray()
 
     def _sweep_config(self, overrides: list[str], idx: int, sweep_dir: str) -> DictConfig:
-        """Job ``idx``'s composed config, as BasicLauncher composes it."""
+        """Job ``idx``'s composed config, as BasicLauncher composes it (by :class:`JobComposer`)."""
         assert self.config is not None and self.hydra_context is not None
-        sweep_config = self.hydra_context.config_loader.load_sweep_config(self.config, overrides)
+        if self.composer is None:
+            self.composer = JobComposer(self.hydra_context.config_loader, self.config)
+        sweep_config = self.composer(overrides)
         with open_dict(sweep_config):
             sweep_config.hydra.job.id = idx
             sweep_config.hydra.job.num = idx
             sweep_config.hydra.sweep.dir = sweep_dir
+            if not self.job_config_files:
+                sweep_config.hydra.output_subdir = None
         return sweep_config
 
     def problem(self) -> str | None:
@@ -292,7 +316,8 @@ class BnashRayLauncher(Launcher):
         return start_local_ray(self.num_cpus, self.temp_dir, log_to_driver=True).stop
 
     def _run_all(self, job_overrides: list[list[str]], initial_job_idx: int, sweep_dir: str) -> list[JobReturn]:
-        """Submit the jobs (at most max_concurrent in flight) and collect them as they finish.
+        """Submit the jobs (at most max_concurrent in flight), collect them as they finish, and re-run
+        a job whose worker or node died, up to ``max_retries`` times.
 
         Each job's config is composed when it is submitted, not all before the first: composing is
         the driver's slowest step per job (a Hydra composition of the whole defaults tree), and
@@ -301,24 +326,29 @@ class BnashRayLauncher(Launcher):
         import ray
 
         assert self.hydra_context is not None and self.task_function is not None
-        options: dict[str, Any] = {"num_cpus": self.num_cpus_per_job, "max_retries": self.max_retries,
-                                   "retry_exceptions": False}
+        # max_retries=0 for Ray: the launcher re-runs lost jobs itself (see BnashRayLauncherConf).
+        options: dict[str, Any] = {"num_cpus": self.num_cpus_per_job, "max_retries": 0, "retry_exceptions": False}
         env_vars, job_context = self._job_environment()
         if env_vars:
             options["runtime_env"] = {"env_vars": env_vars}
         remote_job = ray.remote(**options)(_execute_job)
         # Shared by every job: put once in the object store instead of once per task.
-        context_ref = ray.put(self.hydra_context)
-        task_ref = ray.put(self.task_function)
-        state_ref = ray.put(Singleton.get_state())
-        job_context_ref = ray.put(job_context)
+        shared = tuple(ray.put(x) for x in (self.hydra_context, self.task_function, Singleton.get_state(), job_context))
 
         count = len(job_overrides)
         results: list[JobReturn | None] = [None] * count
-        configs: dict[int, DictConfig] = {}  # of the jobs in flight, for their failure reports
+        configs: dict[int, DictConfig] = {}  # of the jobs in flight, for their failure reports and re-runs
         limit = self.max_concurrent or count
         pending: dict[Any, int] = {}
-        timings: list[dict[str, float]] = [{} for _ in range(count)]
+        timings: list[dict[str, Any]] = [{} for _ in range(count)]
+
+        def submit(position: int) -> None:
+            timing = timings[position]
+            timing["attempts"] = timing.get("attempts", 0) + 1
+            ref = remote_job.remote(shared, configs[position], timing["attempts"])
+            pending[ref] = position
+            timing["submitted_s"] = time.time()
+
         next_job = 0
         while next_job < count or pending:
             while next_job < count and len(pending) < limit:
@@ -326,15 +356,24 @@ class BnashRayLauncher(Launcher):
                 config = configs[next_job] = self._sweep_config(job_overrides[next_job], initial_job_idx + next_job,
                                                                 sweep_dir)
                 log.info(f"\t#{config.hydra.job.num} : {' '.join(filter_overrides(config.hydra.overrides.task))}")
-                pending[remote_job.remote(context_ref, task_ref, config, state_ref, job_context_ref)] = next_job
-                timings[next_job] = {"job": int(config.hydra.job.num), "compose_s": time.time() - composed_s,
-                                     "submitted_s": time.time()}
+                timings[next_job] = {"job": int(config.hydra.job.num), "compose_s": time.time() - composed_s}
+                submit(next_job)
                 next_job += 1
             done, _ = ray.wait(list(pending), num_returns=1)
             for ref in done:
                 position = pending.pop(ref)
-                results[position] = self._collect(ref, configs.pop(position))
-                timings[position]["returned_s"] = time.time()
+                returned = self._collect(ref, configs[position], timings[position]["attempts"])
+                if returned is None:  # lost with its worker or node: again, on whatever node is free
+                    submit(position)
+                    continue
+                ret, where = returned
+                timings[position] |= where | {"returned_s": time.time()}
+                if ret.status == JobStatus.COMPLETED:
+                    # Two configs a job, 0.4 MB in this process, that nothing reads once the job is done
+                    # (Hydra's sweepers read the return value): a 1,000-job sweep held 0.4 GB of them.
+                    ret.cfg = ret.hydra_cfg = None
+                results[position] = ret
+                del configs[position]
         self._write_timings(timings)
         return [r for r in results if r is not None]
 
@@ -357,15 +396,18 @@ class BnashRayLauncher(Launcher):
         """The environment variables of every job's task, and what each job receives in its arguments.
 
         BNASH_* variables set in the driver (the sweep's MLflow parent run, set by a Hydra callback
-        at multirun start) reach every job, as they would in-process; so does the tracking account,
-        but in the task's arguments, not in the runtime_env that Ray lists. With ``ship_code``, the
-        human data travels too (:mod:`bnash.runtime.shipping`).
+        at multirun start) reach every job, as they would in-process; so do the tracking account and
+        the sweep's checkpoint key, but in the task's arguments, not in the runtime_env that Ray
+        lists. With ``ship_code``, the human data travels too (:mod:`bnash.runtime.shipping`).
         """
-        from bnash.runtime.shipping import DATA_ENV, DataBundle, JobContext, secrets_from_env
+        from bnash.runtime.shipping import DATA_ENV, DataBundle, JobContext, forwarded_env, sweep_secrets
 
-        env_vars = {k: v for k, v in os.environ.items() if k.startswith(_FORWARDED_PREFIX)} | self.runtime_env_vars
+        env_vars = forwarded_env() | self.runtime_env_vars
+        # MLflow's client prints each run's URL when it ends, and asks the server for the run to do
+        # it: a GET per job, for a line in the driver's log that the parent run's URL already gives.
+        env_vars.setdefault("MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT", "true")
         if not self.ship_code:
-            return env_vars, JobContext(secrets=secrets_from_env())
+            return env_vars, JobContext(secrets=self._secrets(sweep_secrets))
         env_vars.pop(DATA_ENV, None)  # the driver's data folder: each node gets its own copy instead
         # The job-level runtime_env sets PYTHONPATH to the shipped folders; a task-level one (a
         # driver's absolute path, from runtime_env_vars) would replace it and lose the shipped code.
@@ -374,7 +416,13 @@ class BnashRayLauncher(Launcher):
 
         env_vars[tracking.COMMIT_ENV] = tracking.git_commit()  # the shipped copy has no .git to ask
         data = DataBundle.pack(os.environ.get(DATA_ENV) or "data")
-        return env_vars, JobContext(secrets=secrets_from_env(), data=data, shipped=True)
+        return env_vars, JobContext(secrets=self._secrets(sweep_secrets), data=data, shipped=True)
+
+    def _secrets(self, make: Callable[[], dict[str, str]]) -> dict[str, str]:
+        """The sweep's secrets, made once for all its batches (one checkpoint key a sweep)."""
+        if self.secrets is None:
+            self.secrets = make()
+        return self.secrets
 
     def _check_nodes(self) -> None:
         """One small task on every live node, in the jobs' runtime_env (which fetches the shipped code
@@ -396,15 +444,26 @@ class BnashRayLauncher(Launcher):
         except ShippingError as err:
             sys.exit(f"hydra.launcher: {err}")
 
-    @staticmethod
-    def _collect(ref: Any, sweep_config: DictConfig) -> JobReturn:
+    def _collect(self, ref: Any, sweep_config: DictConfig, attempt: int) -> tuple[JobReturn, dict[str, Any]] | None:
+        """The job's return and where it ran; None if its worker or node died and it has re-runs left.
+
+        A job that raised comes back as a FAILED JobReturn from ``_execute_job`` itself; an exception
+        here is Ray's: a RayTaskError (the task's own code failed outside the job), a cancellation,
+        or the loss of the worker process or its node, which alone is worth a re-run.
+        """
         import ray
+        from ray.exceptions import RayTaskError, TaskCancelledError
 
         num = sweep_config.hydra.job.num
         try:
-            ret = ray.get(ref)
-        except Exception as e:  # the task itself died: keep going, report it as the job's failure
+            ret, where = ray.get(ref)
+        except Exception as e:
+            lost = isinstance(e, ray.exceptions.RayError) and not isinstance(e, RayTaskError | TaskCancelledError)
+            if lost and attempt <= self.max_retries:
+                log.warning(f"\t#{num} : its worker or node was lost ({type(e).__name__}): attempt {attempt + 1}"
+                            f" of {self.max_retries + 1}")
+                return None
             log.error(f"\t#{num} : the Ray task failed: {type(e).__name__}: {e}")
-            return _failed_return(sweep_config, e)
+            return _failed_return(sweep_config, e), {}
         log.info(f"\t#{num} : {ret.status.name}")
-        return ret
+        return ret, where
