@@ -119,8 +119,7 @@ def _execute_job(shared: tuple[Any, ...], sweep_config: DictConfig, attempt: int
     run_job_end_s = time.time()
     _make_shippable(ret)
     where = {"node_ip": ray.util.get_node_ip_address(), "pid": os.getpid(), "worker_started_s": started_s,
-             "run_job_s": run_job_s,
-             "run_job_end_s": run_job_end_s, "worker_ended_s": time.time()}
+             "run_job_s": run_job_s, "run_job_end_s": run_job_end_s, "worker_ended_s": time.time()}
     return ret, where
 
 
