@@ -11,6 +11,7 @@ fields are those after the *last* ``)``. The indices below count from ``state`` 
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from pathlib import Path
 
 STATE, PPID, UTIME, STIME, START_TIME = 0, 1, 11, 12, 19  # stat fields 3, 4, 14, 15 and 22 of proc_pid_stat(5)
@@ -51,15 +52,21 @@ def cmdline(pid: int) -> str:
         return ""
 
 
-def with_descendants(roots: set[int]) -> set[int]:
-    """``roots`` and every live process below them."""
+def descendants(roots: set[int], parents: Mapping[int, int]) -> set[int]:
+    """The pids of ``parents`` (``{pid: parent pid}``, a snapshot) that descend from one of ``roots``."""
     children: dict[int, list[int]] = {}
-    for pid, fields in live_processes().items():
-        children.setdefault(int(fields[PPID]), []).append(pid)
-    found, todo = set(roots), list(roots)
+    for pid, parent in parents.items():
+        children.setdefault(parent, []).append(pid)
+    found: set[int] = set()
+    todo = list(roots)
     while todo:
         for child in children.get(todo.pop(), []):
             if child not in found:
                 found.add(child)
                 todo.append(child)
     return found
+
+
+def with_descendants(roots: set[int]) -> set[int]:
+    """``roots`` and every live process below them."""
+    return set(roots) | descendants(roots, {pid: int(f[PPID]) for pid, f in live_processes().items()})

@@ -43,17 +43,7 @@ def _processes() -> dict[int, tuple[int, str]]:
 
 def _below(roots: set[int], table: dict[int, tuple[int, str]]) -> set[int]:
     """The pids of ``table`` that descend from one of ``roots``."""
-    children: dict[int, list[int]] = {}
-    for pid, (parent, _) in table.items():
-        children.setdefault(parent, []).append(pid)
-    found: set[int] = set()
-    todo = list(roots)
-    while todo:
-        for child in children.get(todo.pop(), []):
-            if child not in found:
-                found.add(child)
-                todo.append(child)
-    return found
+    return procfs.descendants(roots, {pid: parent for pid, (parent, _) in table.items()})
 
 
 def _marked(pids: set[int], token: str) -> set[int]:
