@@ -222,7 +222,6 @@ def _check_evaluation(conf: EvaluateConfig | ExperimentConfig | CrossplayConfig)
 
 @hydra.main(config_path=CONF_DIR, config_name="evaluate", version_base="1.3")
 def evaluate(cfg: DictConfig) -> None:
-
     from bnash.evaluate.experiment import check_players, evaluate_command, evaluate_players
     from bnash.runtime.ray_session import ray_session
 

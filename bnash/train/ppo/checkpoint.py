@@ -115,7 +115,8 @@ def check_fresh_start(cfg: PPOTrainConfig) -> None:
         )
 
 
-def _sha256(path: Path) -> str:
+def file_sha256(path: Path) -> str:
+    """The sha256 of a file, read in 1 MB chunks."""
     digest = hashlib.sha256()
     with path.open("rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):
@@ -125,7 +126,7 @@ def _sha256(path: Path) -> str:
 
 def checkpoint_hashes(folder: Path) -> dict[str, str]:
     """``{relative path: sha256}`` of every file in a checkpoint folder."""
-    return {str(p.relative_to(folder)): _sha256(p) for p in sorted(folder.rglob("*")) if p.is_file() or p.is_symlink()}
+    return {str(p.relative_to(folder)): file_sha256(p) for p in sorted(folder.rglob("*")) if p.is_file() or p.is_symlink()}
 
 
 def checkpoint_digest(hashes: dict[str, str]) -> str:

@@ -36,7 +36,7 @@ from typing import Any
 from bnash import tracking
 from bnash.config import PPOTrainConfig
 from bnash.runtime.shipping import CHECKPOINT_KEY_ENV
-from bnash.train.ppo.checkpoint import CHECKPOINT_DIR, PROGRESS_FILE, clear_checkpoints
+from bnash.train.ppo.checkpoint import CHECKPOINT_DIR, PROGRESS_FILE, clear_checkpoints, file_sha256
 from bnash.train.ppo.errors import TrainingError
 
 RESUME_ARTIFACT_DIR = "resume"
@@ -62,10 +62,6 @@ def checkpoint_key() -> bytes | None:
 def signature(key: bytes, body: dict[str, Any]) -> str:
     """The HMAC-SHA256 of a manifest's body (its fields but the signature), with ``key``."""
     return hmac.new(key, json.dumps(body, sort_keys=True).encode(), hashlib.sha256).hexdigest()
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 class SharedCheckpoints:
@@ -102,7 +98,7 @@ class SharedCheckpoints:
             with tarfile.open(archive, "w:gz") as tar:
                 tar.add(run_dir / CHECKPOINT_DIR, arcname=CHECKPOINT_DIR)
             body = {"progress": json.loads((run_dir / PROGRESS_FILE).read_text()), "archive": archive_name,
-                    "archive_sha256": _sha256(archive)}
+                    "archive_sha256": file_sha256(archive)}
             manifest = Path(folder) / MANIFEST
             manifest.write_text(json.dumps(body | {"signature": signature(self.key, body)}))
             tracking.log_artifact(self.run_id, archive, RESUME_ARTIFACT_DIR)
@@ -137,7 +133,7 @@ def fetch_checkpoint(cfg: PPOTrainConfig, run_id: str) -> bool:
             raise TrainingError(f"the checkpoint manifest of MLflow run {run_id} names another run or archive: {why},"
                                 " so bnash refuses it")
         archive = tracking.download_artifact(run_id, f"{RESUME_ARTIFACT_DIR}/{body['archive']}", folder)
-        if archive is None or _sha256(archive) != body["archive_sha256"]:
+        if archive is None or file_sha256(archive) != body["archive_sha256"]:
             raise TrainingError(f"the checkpoint archive of MLflow run {run_id} is missing or not the one its signed"
                                 f" manifest names: {why}, so bnash refuses it")
         run_dir = Path(cfg.run_dir)
