@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import base64
 import contextlib
+import functools
 import os
 import signal
 import socket
@@ -59,6 +60,9 @@ _experiment_ids: dict[tuple[str, str], str] = {}  # (server URI, experiment name
 # run id -> artifact URI, for the runs this process created: MLflow's client would ask the server
 # for each run once (a GET per job of a sweep) to learn what create_run already said.
 _artifact_uris: dict[str, str] = {}
+# run id -> the params of a run opened with params_with_metrics, until its first metrics carry them
+_pending_params: dict[str, list[mlflow.entities.Param]] = {}
+_MAX_BATCH_PARAMS = 100  # MLflow takes at most 100 params in one log_batch
 COMMIT_ENV = "BNASH_GIT_COMMIT"  # the driver's commit, for jobs whose shipped copy of the code has no .git
 
 
@@ -267,6 +271,11 @@ def git_commit() -> str:
     A cluster job's code is a copy without ``.git``: it reports the driver's, from ``BNASH_GIT_COMMIT``."""
     if os.environ.get(COMMIT_ENV):
         return os.environ[COMMIT_ENV]
+    return _checkout_commit()
+
+
+@functools.cache  # once a process: a commit made while it runs does not change the code it has loaded
+def _checkout_commit() -> str:
     try:
         sha = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=PROJECT_ROOT, capture_output=True, text=True, check=True
@@ -321,10 +330,14 @@ def open_run(
     root: str | Path = DEFAULT_ROOT,
     parent_run_id: str | None = None,
     resume_run_id: str | None = None,
+    params_with_metrics: bool = False,
 ) -> str:
     """Create a RUNNING run (or reopen ``resume_run_id``) with params and the git commit; its id.
 
-    Prefer :func:`run`; this is for callers that open and close a run in different calls.
+    With ``params_with_metrics`` the params wait for the run's first :func:`log_metrics` and travel
+    in its batch, or go when the run ends if that comes first: one round trip fewer, for the short
+    jobs of a sweep on a tracking server. Prefer :func:`run`; this is for callers that open and close
+    a run in different calls.
     """
     exp = experiment_id(experiment, root)
     all_tags = {"git_commit": git_commit(), **(tags or {}), **owner_tags()}
@@ -343,14 +356,19 @@ def open_run(
     info = client.create_run(exp, run_name=run_name[:_MAX_RUN_NAME_CHARS], tags=all_tags).info
     run_id = str(info.run_id)
     _artifact_uris[run_id] = str(info.artifact_uri)
-    if params:
+    if params and params_with_metrics:
+        _pending_params[run_id] = _param_entities(params)
+    elif params:
         log_params(run_id, params)
     return run_id
 
 
 def close_run(run_id: str, status: str = "FINISHED") -> None:
-    """End a run with ``status`` (FINISHED, FAILED or KILLED)."""
+    """End a run with ``status`` (FINISHED, FAILED or KILLED), first sending any params it still holds."""
     _artifact_uris.pop(run_id, None)
+    pending = _pending_params.pop(run_id, [])
+    if pending:
+        _log_batch(run_id, pending, [])
     _retry(lambda: MlflowClient().set_terminated(run_id, status=status))
 
 
@@ -363,13 +381,15 @@ def run(
     root: str | Path = DEFAULT_ROOT,
     parent_run_id: str | None = None,
     resume_run_id: str | None = None,
+    params_with_metrics: bool = False,
 ) -> Iterator[str]:
     """Open an MLflow run (or reopen ``resume_run_id``) and yield its id.
 
-    Params (flattened) and the git commit are logged on open. The run ends FINISHED, or FAILED if
-    the body raises, is interrupted or is terminated.
+    Params (flattened) and the git commit are logged on open, or the params with the first metrics
+    (``params_with_metrics``, see :func:`open_run`). The run ends FINISHED, or FAILED if the body
+    raises, is interrupted or is terminated.
     """
-    run_id = open_run(experiment, run_name, params, tags, root, parent_run_id, resume_run_id)
+    run_id = open_run(experiment, run_name, params, tags, root, parent_run_id, resume_run_id, params_with_metrics)
     status = "FAILED"
     try:
         with _sigterm_raises():
@@ -384,12 +404,20 @@ def run(
 
 
 def log_params(run_id: str, params: Mapping[str, Any]) -> None:
-    flat = flatten(params)
+    _log_batch(run_id, _param_entities(params), [])
+
+
+def _param_entities(params: Mapping[str, Any]) -> list[mlflow.entities.Param]:
+    return [mlflow.entities.Param(k, v) for k, v in flatten(params).items()]
+
+
+def _log_batch(run_id: str, params: list[mlflow.entities.Param], metrics: list[mlflow.entities.Metric]) -> None:
+    """``params`` and ``metrics`` in as few batches as MLflow allows: the metrics go with the first."""
     client = MlflowClient()
-    items = list(flat.items())
-    for i in range(0, len(items), 100):  # MLflow takes at most 100 params per batch
-        batch = [mlflow.entities.Param(k, v) for k, v in items[i : i + 100]]
-        _retry(lambda b=batch: client.log_batch(run_id, params=b))
+    for start in range(0, max(len(params), 1), _MAX_BATCH_PARAMS):
+        chunk, with_metrics = params[start : start + _MAX_BATCH_PARAMS], metrics if start == 0 else []
+        if chunk or with_metrics:
+            _retry(lambda c=chunk, m=with_metrics: client.log_batch(run_id, metrics=m, params=c))
 
 
 def log_metrics(run_id: str, metrics: Mapping[str, float], step: int) -> None:
@@ -400,8 +428,7 @@ def log_metrics(run_id: str, metrics: Mapping[str, float], step: int) -> None:
         for k, v in metrics.items()
         if isinstance(v, int | float) and v == v and abs(v) != float("inf")
     ]
-    if batch:
-        _retry(lambda: MlflowClient().log_batch(run_id, metrics=batch))
+    _log_batch(run_id, _pending_params.pop(run_id, []), batch)
 
 
 def set_tag(run_id: str, key: str, value: str) -> None:

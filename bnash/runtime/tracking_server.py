@@ -46,6 +46,16 @@ _START_TIMEOUT_S = 240.0  # ~12 s on free cores; 70 s seen with training on both
 _STOP_GRACE_S = 15.0
 _AUTH_CACHE_TTL_S = 60  # how long a server worker trusts a checked password (see _auth_ini)
 _MIN_PASSWORD_CHARS = 12  # MLflow's basic auth refuses a shorter admin password
+# MLflow serves on uvicorn by default, its Flask app behind an ASGI-to-WSGI bridge. Under gunicorn's
+# threaded workers the same Flask app answered 3-5 ms sooner per call here (create run 12 ms, not
+# 17; log a batch 9, not 14: benchmarks/results/tracking_latency.md), and a sweep job makes four to
+# five calls. What gunicorn does not serve is MLflow's FastAPI-only routes (GenAI tracing ingest and
+# job execution), which bnash does not use.
+_GUNICORN_THREADS = 4
+# gunicorn restarts a worker that has not checked in for this long: its 30 s default is tight for a
+# server sharing 2 cores with training.
+_GUNICORN_TIMEOUT_S = 120
+_HTTP_SERVERS = ("gunicorn", "uvicorn")
 # MLflow 3's clients and server send usage telemetry to MLflow's own servers unless this is set: a
 # research tool sends nothing anywhere it was not told to (and each event costs CPU on every call).
 NO_TELEMETRY = {"MLFLOW_DISABLE_TELEMETRY": "true"}
@@ -228,6 +238,9 @@ class TrackingServer:
         db_uri: a PostgreSQL database the lab runs, for the runs; None: bnash's own in state_dir.
             The auth app keeps its users in a second database beside it (``<db>_auth``).
         workers: the server's worker processes.
+        http_server: ``gunicorn`` (threaded workers, ``threads`` each), or ``uvicorn``, MLflow's
+            default, which serves its FastAPI routes too.
+        threads: request threads per gunicorn worker.
         default_permission: what a signed-in user may do with others' experiments (MLflow's basic auth:
             READ, EDIT, MANAGE or NO_PERMISSIONS; ``bnash tracking serve``'s schema checks it).
         pg_user: the system user bnash's PostgreSQL runs as when this process is root.
@@ -241,6 +254,8 @@ class TrackingServer:
     port: int = 5000
     db_uri: str | None = None
     workers: int = 2
+    http_server: str = "gunicorn"
+    threads: int = _GUNICORN_THREADS
     default_permission: str = "READ"
     pg_user: str = "postgres"
     postgres_bin: str | None = None
@@ -250,6 +265,8 @@ class TrackingServer:
         self.state_dir = Path(self.state_dir).resolve()
         self._postgres: LocalPostgres | None = None
         self._mlflow: subprocess.Popen[bytes] | None = None
+        if self.http_server not in _HTTP_SERVERS:
+            raise TrackingServerError(f"http_server {self.http_server!r} is not one of {', '.join(_HTTP_SERVERS)}")
         if self.db_uri is not None and not self.db_uri.startswith(("postgresql://", "postgresql+psycopg2://")):
             raise TrackingServerError(f"db_uri {mask_uri(self.db_uri)} is not a PostgreSQL URI (postgresql://...)")
 
@@ -286,9 +303,13 @@ class TrackingServer:
                     "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false", **NO_TELEMETRY}
             mlflow_cli = Path(sys.executable).with_name("mlflow")
             command = ["ip", "netns", "exec", self.netns] if self.netns else []
+            # gunicorn's bind is host:port as one string, so an IPv6 host needs its brackets there.
+            host = f"[{self.host}]" if self.http_server == "gunicorn" and ":" in self.host else self.host
             command += [str(mlflow_cli), "server", "--app-name", "basic-auth", "--serve-artifacts",
-                       "--artifacts-destination", str(self.state_dir / "artifacts"), "--host", self.host,
+                       "--artifacts-destination", str(self.state_dir / "artifacts"), "--host", host,
                        "--port", str(self.port), "--workers", str(self.workers)]
+            if self.http_server == "gunicorn":
+                command += ["--gunicorn-opts", f"--threads {self.threads} --timeout {_GUNICORN_TIMEOUT_S}"]
             log_path = self.state_dir / "mlflow_server.log"
             with open(log_path, "ab") as log:
                 self._mlflow = subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT,

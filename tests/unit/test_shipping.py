@@ -17,7 +17,7 @@ from bnash.runtime.shipping import (
     job_runtime_env,
     node_versions,
 )
-from bnash.runtime.tracking_server import Credentials, mask_uri
+from bnash.runtime.tracking_server import Credentials, TrackingServer, TrackingServerError, mask_uri
 
 
 def _cache(root: Path) -> Path:
@@ -107,3 +107,9 @@ def test_versions_must_match() -> None:
 ])
 def test_mask_uri(uri: str, shown: str) -> None:
     assert mask_uri(uri) == shown
+
+
+def test_an_unknown_http_server_is_refused_before_anything_starts(tmp_path: Path) -> None:
+    with pytest.raises(TrackingServerError, match="http_server 'nginx' is not one of gunicorn, uvicorn"):
+        TrackingServer(tmp_path / "tracking", http_server="nginx")
+    assert not (tmp_path / "tracking").exists()

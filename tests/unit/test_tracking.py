@@ -30,6 +30,33 @@ def test_runs_end_finished_or_failed(tmp_path: Path) -> None:
     assert signal.getsignal(signal.SIGTERM) is before  # the handler is restored after each run
 
 
+def test_params_with_metrics_ride_in_the_first_metrics_batch_or_go_as_the_run_ends(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    root = tmp_path / "mlruns"
+    params = {"config": {f"p{i}": i for i in range(150)}}  # more than one batch holds
+    batches: list[tuple[int, int]] = []
+    log_batch = MlflowClient.log_batch
+
+    def counted(self: MlflowClient, run_id: str, metrics: list = (), params: list = (), **kw: object) -> None:
+        batches.append((len(params), len(metrics)))
+        log_batch(self, run_id, metrics=list(metrics), params=list(params), **kw)
+
+    monkeypatch.setattr(MlflowClient, "log_batch", counted)
+    with tracking.run("t", "with", params=params, root=root, params_with_metrics=True) as with_id:
+        assert batches == [] and tracking.get_run(with_id).data.params == {}  # nothing sent yet
+        tracking.log_metrics(with_id, {"eval/x": 2.0}, step=0)
+    assert batches == [(100, 1), (50, 0)]  # the metric went with the first 100 params
+    batches.clear()
+    with pytest.raises(RuntimeError), tracking.run("t", "none", params=params, root=root,
+                                                   params_with_metrics=True) as failed_id:
+        raise RuntimeError("before any metric")
+    assert batches == [(100, 0), (50, 0)]
+    for run_id in (with_id, failed_id):
+        assert tracking.get_run(run_id).data.params["config.p149"] == "149"
+    assert tracking.get_run(with_id).data.metrics == {"eval/x": 2.0}
+    assert tracking.get_run(failed_id).info.status == "FAILED"
+
+
 def test_flatten_names_nested_params() -> None:
     assert tracking.flatten({"agent": {"bayes_nash": {"k": 4}}, "seeds": [0, 1]}) == {
         "agent.bayes_nash.k": "4",
