@@ -20,10 +20,10 @@ from pathlib import Path
 from bnash.data.anchors import MEASURES, GameReturns, anchor_summary, game_returns
 from bnash.data.trials import SPLITS, load_trials
 from bnash.env.layouts import HUMAN_DATA_NAMES, STUDY_LAYOUTS
+from bnash.evaluate.published import carroll_text
 from bnash.evaluate.report import format_table
 
 RESULTS = Path(__file__).resolve().parent / "results"
-CARROLL_FIRST_400 = {"cramped_room": "97.5 ± 4.3"}  # REFERENCE §3: human-human, first 400 steps
 LABELS = {"full": "whole game", "first_400": "first 400 steps", "per_400": "per 400 steps"}
 
 
@@ -52,7 +52,7 @@ def main() -> None:
                 value = s[measure]
                 assert isinstance(value, dict)
                 row[LABELS[measure]] = f"{value['mean']:.1f} ± {value['stderr']:.1f}"
-            row["Carroll et al., first 400"] = CARROLL_FIRST_400.get(layout, "") if split == "test" else ""
+            row["Carroll et al., first 400"] = carroll_text(layout, "human + human") if split == "test" else ""
             rows.append(row)
     columns = ["layout", "2019 name", "split", "games", "steps per game", *LABELS.values(), "Carroll et al., first 400"]
     for layout in STUDY_LAYOUTS:

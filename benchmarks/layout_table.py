@@ -1,43 +1,178 @@
-"""The paper's agents on every layout: one table from each layout's ``bnash experiment`` results.
+"""The replication on every layout: one table per layout across its training seeds, beside Carroll et al.
 
-Each layout's ``results.json`` is what ``bnash experiment env=<layout> seeds=[0]
-output_dir=outputs/experiment_<layout>`` wrote (training seed 0, 20 episodes of 400 steps per
-pairing, 10 in each seat), copied to ``benchmarks/results/layouts/<layout>/results.json``. With one
-training seed there is no standard error across seeds, so the table gives means only. Beside them:
-PPO_SP in self-play and the layout's human-human anchor (first 400 steps of the 2019 games,
-``benchmarks/results/human_anchors.json``).
+Inputs, per layout:
+- its ``bnash experiment`` results. cramped_room's are the main job's
+  (``benchmarks/results/experiment_results.json`` and ``experiment_run_info.json``); the other
+  layouts' are in ``benchmarks/results/layouts/<layout>/`` (``results.json``, ``run_info.json``),
+  copied from the output folder of ``bnash experiment env=<layout> bayes_nash.planning=batched``.
+- the clones' pairings that ``bnash experiment`` does not play, BC + H_proxy and H_proxy +
+  H_proxy. This script plays them as the experiments play their pairings: players built by
+  :func:`bnash.players.build_player` (so the clones play with the 2019 unstuck rule, as their
+  metadata says), the same harness, episode seeds (seed s plays training seed s's models) and
+  episodes as the layout's experiment.
 
-Writes ``benchmarks/results/layouts.md``; ends with one JSON line.
+Statistics: mean ± standard error across training seeds of each seed's mean (both seats), the
+agent-first and agent-second means beside Carroll et al.'s two player orders, and bnash's mean
+over Carroll et al.'s mean of the two orders. The paper's claims are the layout experiment's own
+one-sided Welch tests (its ``run_info.json``). Carroll et al.'s numbers:
+:mod:`bnash.evaluate.published` (REFERENCE §7).
+
+    python benchmarks/layout_table.py                # plays the clones' pairings, writes the tables
+    python benchmarks/layout_table.py --layouts cramped_room
+
+Writes ``benchmarks/results/layouts.md`` and ``layouts.json``; ends with one JSON line.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bnash.config import PlayerConfig
+from bnash.env.constants import DEFAULT_HORIZON_STEPS
+from bnash.env.layouts import STUDY_LAYOUTS
+from bnash.episodes import mean_and_stderr
+from bnash.evaluate.experiment import run_pairing
+from bnash.evaluate.harness import POSITIONS
+from bnash.evaluate.published import carroll_mean, carroll_text
+from bnash.players import Player
 
 RESULTS = Path("benchmarks/results")
-AGENTS = [("without_human_data", "PPO_SP"), ("without_human_data", "PPO_noop0.75"), ("without_human_data", "Bayes-Nash"),
-          ("with_human_data", "PPO_BC"), ("with_human_data", "Bayes-Nash")]
-LABELS = ["PPO_SP", "PPO_noop0.75", "Bayes-Nash (no human data)", "PPO_BC", "Bayes-Nash (human data)"]
+MAIN_JOB = "cramped_room"  # its experiment is the main job, whose files are the README's first table
+
+#: (label, Carroll et al.'s pairing or None, where in an experiment's results: (experiment, condition, agent)).
+EXPERIMENT_ROWS: list[tuple[str, str | None, tuple[str, str, str]]] = [
+    ("PPO_SP + PPO_SP", "PPO_SP + PPO_SP", ("exp1_ppo_sp", "without_human_data", "PPO_SP")),
+    ("Bayes-Nash (no human data) + PPO_SP", None, ("exp1_ppo_sp", "without_human_data", "Bayes-Nash")),
+    ("PPO_SP + H_proxy", "PPO_SP + H_proxy", ("exp2_h_proxy", "without_human_data", "PPO_SP")),
+    ("PPO_noop^0.75 + H_proxy", None, ("exp2_h_proxy", "without_human_data", "PPO_noop0.75")),
+    ("Bayes-Nash (no human data) + H_proxy", None, ("exp2_h_proxy", "without_human_data", "Bayes-Nash")),
+    ("PPO_BC + H_proxy", "PPO_BC + H_proxy", ("exp2_h_proxy", "with_human_data", "PPO_BC")),
+    ("Bayes-Nash (human data) + H_proxy", None, ("exp2_h_proxy", "with_human_data", "Bayes-Nash")),
+]
+#: The clones' pairings this script plays: (label, Carroll et al.'s pairing, agent spec, partner spec).
+CLONE_ROWS = [("BC + H_proxy", "BC + H_proxy", "bc", "h_proxy"),
+              ("H_proxy + H_proxy", "H_proxy + H_proxy", "h_proxy", "h_proxy")]
+#: The issue's targets: (pairing, what bnash's mean must be against Carroll et al.'s mean).
+TARGETS = [("PPO_SP + PPO_SP", "at or above"), ("PPO_BC + H_proxy", "at or above"),
+           ("BC + H_proxy", "within 10%"), ("H_proxy + H_proxy", "within 10%")]
+
+
+def experiment_files(layout: str) -> tuple[Path, Path]:
+    if layout == MAIN_JOB:
+        return RESULTS / "experiment_results.json", RESULTS / "experiment_run_info.json"
+    return RESULTS / "layouts" / layout / "results.json", RESULTS / "layouts" / layout / "run_info.json"
+
+
+def across_seeds(per_seed: dict[str, float]) -> dict[str, Any]:
+    values = np.array([per_seed[s] for s in sorted(per_seed, key=int)])
+    mean, stderr = mean_and_stderr(values) if len(values) > 1 else (float(values[0]), None)
+    return {"mean": float(mean), "stderr": stderr, "per_seed": per_seed}
+
+
+def clone_pairings(layout: str, seeds: list[int], episodes_per_seed: int, horizon_steps: int) -> dict[str, Any]:
+    """BC + H_proxy and H_proxy + H_proxy on ``layout``, played as the experiments play."""
+    out = {}
+    for label, _, agent, partner in CLONE_ROWS:
+        result = run_pairing(Player(PlayerConfig(policy=agent)), Player(PlayerConfig(policy=partner)), layout,
+                             seeds, episodes_per_seed, horizon_steps, parallel=False, gif=False)
+        out[label] = {**across_seeds({str(s): m for s, m in result.per_seed_means().items()}),
+                      "by_position": {p: m for p, (m, _) in result.by_position().items()}}
+    return out
+
+
+def layout_rows(layout: str, results: dict[str, Any], clones: dict[str, Any]) -> list[dict[str, Any]]:
+    """The layout's rows: bnash's figures, Carroll et al.'s beside them where they have one."""
+    rows = []
+    for label, carroll, (experiment, condition, agent) in EXPERIMENT_ROWS:
+        entry = results[experiment][condition][agent]
+        rows.append({"pairing": label, "carroll_pairing": carroll, **across_seeds(entry["per_seed"]),
+                     "by_position": entry.get("by_position")})
+    for label, carroll, _, _ in CLONE_ROWS:
+        rows.append({"pairing": label, "carroll_pairing": carroll, **clones[label]})
+    for row in rows:
+        if row["carroll_pairing"]:
+            row["carroll"] = carroll_text(layout, row["carroll_pairing"])
+            row["over_carroll"] = row["mean"] / carroll_mean(layout, row["carroll_pairing"])
+    return rows
+
+
+def target_met(kind: str, ratio: float) -> bool:
+    return ratio >= 1.0 if kind == "at or above" else abs(ratio - 1.0) <= 0.1
+
+
+def markdown(tables: dict[str, dict[str, Any]], anchors: dict[str, Any]) -> str:
+    lines = ["# The replication on every layout (`benchmarks/layout_table.py`)", "",
+             "Sparse team reward per 400-step episode: mean ± standard error across training seeds of each seed's mean"
+             " (both seats; episode seed s plays training seed s's models), the agent-first / agent-second means,"
+             " and Carroll et al. 2019 (REFERENCE §7; two entries are their two player orders). `bnash / Carroll` is"
+             " bnash's mean over the mean of Carroll et al.'s orders. The clones play with the 2019 unstuck rule.", ""]
+    for layout, table in tables.items():
+        info = table["run_info"]
+        planning = info.get("bayes_nash", {}).get("planning", "per_game")
+        lines += [f"## {layout}", "",
+                  f"{len(info['seeds'])} training seeds, {info['episodes_per_seed']} episodes a seed and pairing"
+                  f" (half in each seat); Bayes-Nash planning `{planning}`; experiment commit"
+                  f" `{info['git_commit'][:12]}`.", "",
+                  "| pairing | bnash | agent first / second | per seed | Carroll et al. | bnash / Carroll |",
+                  "| --- | --- | --- | --- | --- | --- |"]
+        for row in table["rows"]:
+            seats = row.get("by_position")
+            seat_text = " / ".join(f"{seats[p]:.1f}" for p in POSITIONS) if seats else "not kept"
+            error = f" ± {row['stderr']:.1f}" if row["stderr"] is not None else ""
+            per_seed = ", ".join(f"{v:.0f}" for _, v in sorted(row["per_seed"].items(), key=lambda kv: int(kv[0])))
+            ratio = f"{row['over_carroll']:.2f}" if "over_carroll" in row else ""
+            lines.append(f"| {row['pairing']} | {row['mean']:.1f}{error} | {seat_text} | {per_seed} |"
+                         f" {row.get('carroll', '')} | {ratio} |")
+        human = anchors[layout]["all"]["first_400"]
+        lines.append(f"| human + human (2019 games, first 400 steps) | {human['mean']:.1f} ± {human['stderr']:.1f} |"
+                     f" | | {carroll_text(layout, 'human + human')} | |")
+        claims = info.get("claim_tests", {})
+        if claims:
+            lines += ["", "The paper's claims, one-sided Welch tests across seeds (Bayes-Nash's per-seed means against"
+                      " the factor times the baseline's):", ""]
+            for key, tests in claims.items():
+                lines.append(f"- {key}: " + "; ".join(f"Bayes-Nash {t['claim']}: p = {t['p']:.3g}" for t in tests))
+        lines.append("")
+    lines += ["## The targets", "",
+              "| layout | " + " | ".join(f"{pairing} {kind} Carroll" for pairing, kind in TARGETS) + " |",
+              "| --- |" + " --- |" * len(TARGETS)]
+    for layout, table in tables.items():
+        by_label = {row["pairing"]: row for row in table["rows"]}
+        cells = []
+        for pairing, kind in TARGETS:
+            ratio = by_label[pairing]["over_carroll"]
+            cells.append(f"{ratio:.2f}: {'met' if target_met(kind, ratio) else '**missed**'}")
+        lines.append(f"| {layout} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--layouts", nargs="+", default=list(STUDY_LAYOUTS), choices=list(STUDY_LAYOUTS))
+    args = parser.parse_args()
     anchors = json.loads((RESULTS / "human_anchors.json").read_text())["anchors"]
-    lines = ["| layout | partner | " + " | ".join(LABELS) + " | human + human (first 400 steps) |",
-             "| --- | --- | " + " | ".join("---" for _ in LABELS) + " | --- |"]
-    summary: dict[str, dict[str, float]] = {}
-    for path in sorted(RESULTS.glob("layouts/*/results.json")):
-        layout, results = path.parent.name, json.loads(path.read_text())
-        human = anchors[layout]["all"]["first_400"]
-        for experiment, partner in (("exp1_ppo_sp", "PPO_SP"), ("exp2_h_proxy", "H_proxy")):
-            values = [results[experiment][condition][agent]["mean"] for condition, agent in AGENTS]
-            summary |= {f"{layout}/{experiment}/{label}": round(v, 1) for label, v in zip(LABELS, values, strict=True)}
-            lines.append(f"| {layout} | {partner} | " + " | ".join(f"{v:.1f}" for v in values)
-                         + f" | {human['mean']:.1f} ± {human['stderr']:.1f} |")
-    text = "\n".join(lines)
+    tables: dict[str, dict[str, Any]] = {}
+    for layout in args.layouts:
+        results_path, info_path = experiment_files(layout)
+        if not results_path.is_file():
+            print(f"{layout}: no experiment results at {results_path}: run bnash experiment env={layout}"
+                  " bayes_nash.planning=batched and copy its results.json and run_info.json there")
+            continue
+        results, info = json.loads(results_path.read_text()), json.loads(info_path.read_text())
+        clones = clone_pairings(layout, info["seeds"], info["episodes_per_seed"], DEFAULT_HORIZON_STEPS)
+        tables[layout] = {"run_info": info, "rows": layout_rows(layout, results, clones)}
+        print(f"{layout}: done", flush=True)
+    text = markdown(tables, anchors)
     print(text)
-    (RESULTS / "layouts.md").write_text(text + "\n")
-    print(json.dumps(summary))
+    (RESULTS / "layouts.md").write_text(text)
+    (RESULTS / "layouts.json").write_text(json.dumps(tables, indent=1) + "\n")
+    print(json.dumps({f"{layout}/{row['pairing']}": round(row["mean"], 1)
+                      for layout, table in tables.items() for row in table["rows"]}))
 
 
 if __name__ == "__main__":

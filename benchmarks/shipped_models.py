@@ -7,6 +7,11 @@ episodes of 400 steps each, 10 in each seat (a model trained in both seats; in s
 seat of a player beside a staying partner cannot score). The anchor is the mean return of the
 layout's 2019 human-human games over their first 400 steps (``benchmarks/human_anchors.py``).
 
+Every player is built as the experiments build it (:func:`bnash.players.build_player`), so the
+clones play with the 2019 unstuck rule where their metadata says so (REFERENCE §4). For the clones
+a second column plays the bare files (:func:`bnash.policies.artifact.load_policy`, no rule), which
+is how this table was made before.
+
 Writes ``benchmarks/results/shipped_models.md`` and ``.json``; ends with one JSON line:
 ``{"<layout>/<name>": {"seeds": [...], "mean": ..., "stderr_across_seeds": ...}, ...}``.
 """
@@ -22,22 +27,41 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from bnash.config import PlayerConfig
 from bnash.env.layouts import load_layout
 from bnash.episodes import mean_and_stderr, sparse_returns_in_both_seats
+from bnash.players import build_player
 from bnash.policies.artifact import load_policy
-from bnash.policies.base import NoopPartner, Policy
+from bnash.policies.base import Policy
 
 MODELS, RESULTS = Path("bnash/models"), Path("benchmarks/results")
 FILE = re.compile(r"(?P<name>.+)_s(?P<seed>\d+)\.pt$")
 
 
-def training_partner(name: str, folder: Path, seed: int) -> Policy:
-    """The partner ``name`` trained with (itself for self-play and the clones)."""
+CLONES = ("bc", "h_proxy")
+
+
+def training_partner_spec(name: str) -> str:
+    """The policy spec of the partner ``name`` trained with (itself for self-play and the clones)."""
     if name.startswith("ppo_noop"):
-        return NoopPartner(load_policy(folder / f"ppo_sp_s{seed}.pt"), float(name.removeprefix("ppo_noop")))
-    if name == "ppo_bc":
-        return load_policy(folder / f"bc_s{seed}.pt")
-    return load_policy(folder / f"{name}_s{seed}.pt")
+        return f"noop(ppo_sp,{name.removeprefix('ppo_noop')})"
+    return "bc" if name == "ppo_bc" else name
+
+
+def as_played(spec: str, layout: str, seed: int) -> Policy:
+    """``spec`` for training seed ``seed``, as experiments play it (the clones with their unstuck rule)."""
+    return build_player(PlayerConfig(policy=spec), layout, model_seed=seed, models_root=str(MODELS))
+
+
+def mean_return(layout: str, agent: Policy, partner: Policy, episodes: int, seed: int) -> float:
+    return float(sparse_returns_in_both_seats(load_layout(layout), agent, partner, episodes,
+                                              np.random.default_rng(seed)).mean())
+
+
+def across_seeds(by_seed: dict[int, float]) -> tuple[float, float]:
+    """Mean and standard error across training seeds (NaN error for one seed)."""
+    values = np.array([by_seed[s] for s in sorted(by_seed)])
+    return mean_and_stderr(values) if len(values) > 1 else (float(values[0]), float("nan"))
 
 
 def main() -> None:
@@ -47,29 +71,36 @@ def main() -> None:
     anchors = json.loads((RESULTS / "human_anchors.json").read_text())
     files = sorted(p for p in MODELS.glob("*/*.pt") if FILE.match(p.name))
     rows: dict[tuple[str, str], dict[int, float]] = {}
+    bare: dict[tuple[str, str], dict[int, float]] = {}  # the clones' files without their unstuck rule
     for path in tqdm(files, desc="shipped models"):
         match = FILE.match(path.name)
         assert match is not None
         name, seed, layout = match["name"], int(match["seed"]), path.parent.name
-        returns = sparse_returns_in_both_seats(load_layout(layout), load_policy(path),
-                                               training_partner(name, path.parent, seed), args.episodes,
-                                               np.random.default_rng(seed))
-        rows.setdefault((layout, name), {})[seed] = float(returns.mean())
+        agent, partner = as_played(name, layout, seed), as_played(training_partner_spec(name), layout, seed)
+        rows.setdefault((layout, name), {})[seed] = mean_return(layout, agent, partner, args.episodes, seed)
+        if name in CLONES:
+            bare.setdefault((layout, name), {})[seed] = mean_return(layout, load_policy(path), load_policy(path),
+                                                                     args.episodes, seed)
     summary: dict[str, Any] = {}
-    lines = ["| layout | model | with | training seeds | mean over seeds | SE across seeds | per seed |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+    lines = ["| layout | model | with | training seeds | mean over seeds | SE across seeds | per seed"
+             " | clones without the unstuck rule: mean (SE) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for (layout, name), by_seed in sorted(rows.items()):
         seeds = sorted(by_seed)
-        values = np.array([by_seed[s] for s in seeds])
-        mean, stderr = mean_and_stderr(values) if len(values) > 1 else (float(values[0]), float("nan"))
+        mean, stderr = across_seeds(by_seed)
         summary[f"{layout}/{name}"] = {"seeds": seeds, "mean": round(mean, 1),
                                        "stderr_across_seeds": None if np.isnan(stderr) else round(stderr, 1),
                                        "per_seed": {str(s): round(by_seed[s], 1) for s in seeds}}
+        without = ""
+        if (layout, name) in bare:
+            bare_mean, bare_stderr = across_seeds(bare[layout, name])
+            summary[f"{layout}/{name}"]["without_unstuck_mean"] = round(bare_mean, 1)
+            without = f"{bare_mean:.1f}" + ("" if np.isnan(bare_stderr) else f" ({bare_stderr:.1f})")
         partner = {"ppo_bc": "BC", "ppo_sp": "itself", "bc": "itself", "h_proxy": "itself"}.get(
             name, f"PPO_SP, noop {name.removeprefix('ppo_noop')}")
         lines.append(f"| {layout} | {name} | {partner} | {len(seeds)} | {mean:.1f} | "
                      f"{'' if np.isnan(stderr) else f'{stderr:.1f}'} | "
-                     + ", ".join(f"{by_seed[s]:.0f}" for s in seeds) + " |")
+                     + ", ".join(f"{by_seed[s]:.0f}" for s in seeds) + f" | {without} |")
     lines += ["", "PPO_SP in self-play against the layout's human-human games (first 400 steps, mean ± SE across games):", "",
               "| layout | PPO_SP + PPO_SP | human + human | above the anchor |", "| --- | --- | --- | --- |"]
     for layout, anchor in sorted(anchors["anchors"].items()):

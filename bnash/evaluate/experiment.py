@@ -21,6 +21,7 @@ from bnash.config import EvaluateConfig, ExperimentConfig, PlayerConfig
 from bnash.env.layouts import load_layout
 from bnash.evaluate.harness import MissingModelError, PairingResult, evaluate_pairing, model_seed_for
 from bnash.evaluate.parallel import ray_unit_runner, use_ray
+from bnash.evaluate.published import carroll_text
 from bnash.evaluate.report import format_table, log_pairing, pairing_metrics, write_pairing_artifacts
 from bnash.players import Player, check_player, is_bayes_nash, player_params
 from bnash.plots import results_bar_chart
@@ -32,10 +33,11 @@ PAPER_CLAIMS = {
     "exp1_ppo_sp/without_human_data": "Bayes-Nash slightly above PPO_SP",
     "exp1_ppo_sp/with_human_data": "",
 }
-CARROLL = {
-    ("exp1_ppo_sp", "PPO_SP"): "198.8 ± 4.1",
-    ("exp2_h_proxy", "PPO_SP"): "96.8 ± 5.3 / 111.2 ± 3.0",
-    ("exp2_h_proxy", "PPO_BC"): "156.4 ± 1.5 / 163.9 ± 1.6",
+#: (experiment, agent) -> its pairing in Carroll et al.'s tables (bnash.evaluate.published), by layout.
+CARROLL_PAIRINGS = {
+    ("exp1_ppo_sp", "PPO_SP"): "PPO_SP + PPO_SP",
+    ("exp2_h_proxy", "PPO_SP"): "PPO_SP + H_proxy",
+    ("exp2_h_proxy", "PPO_BC"): "PPO_BC + H_proxy",
 }
 
 
@@ -197,6 +199,8 @@ def experiment_command(cfg: ExperimentConfig, log: Any = print, specs: Specs | N
                     chart.setdefault(condition, {})[agent.name] = (mean, stderr)
                     diag = result.diagnostics_summary()
                     entry = {"mean": mean, "stderr": stderr, "per_seed": result.per_seed_means(),
+                             # the agent in seat 0 or 1: Carroll et al. report the two orders apart
+                             "by_position": {p: m for p, (m, _) in result.by_position().items()},
                              "model_seeds": [model_seed_for(agent, layout, s) for s in cfg.seeds],
                              **({k: diag[k] for k in DIAGNOSTIC_COLUMNS} if diag else {})}
                     results.setdefault(exp_name, {}).setdefault(condition, {})[agent.name] = entry
@@ -208,7 +212,7 @@ def experiment_command(cfg: ExperimentConfig, log: Any = print, specs: Specs | N
                         "fallback rate": f"{diag['fallback_rate']:.2%}" if diag else "",
                         "constant games": f"{diag['constant_game_share']:.1%}" if diag else "",
                         "distinct robot sequences": f"{diag['mean_distinct_robot_sequences']:.2f}" if diag else "",
-                        "Carroll et al.": CARROLL.get((exp_name, agent.name), ""),
+                        "Carroll et al.": carroll_text(layout, CARROLL_PAIRINGS.get((exp_name, agent.name), "")),
                     })
                     log(f"{exp_name:>13} | {condition:>18} | {agent.name:>14} | {mean:6.1f} ± {stderr:4.1f}"
                         f" | {time.time() - t0:5.0f} s")

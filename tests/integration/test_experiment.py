@@ -26,6 +26,12 @@ def test_main_job_smoke_mode_writes_the_figure_table_and_json(tmp_path: Path, ca
                 assert set(entry) == {"mean", "stderr"} and entry["mean"] >= 0
         assert (tmp_path / "out" / f"figure2_{exp}.png").stat().st_size > 5000
     assert results["model_seeds"] == [0]  # one seed, which is shipped
+    written = json.loads((tmp_path / "out" / "results.json").read_text())
+    for condition in written["exp2_h_proxy"].values():
+        for entry in condition.values():  # both seats, and their mean is the pairing's (one seed)
+            seats = entry["by_position"]
+            assert set(seats) == {"agent_first", "agent_second"}
+            assert entry["mean"] == pytest.approx((seats["agent_first"] + seats["agent_second"]) / 2)
     table = (tmp_path / "out" / "results_table.md").read_text()
     assert "Episode seed s plays the models of training seed s." in table  # (one seed: no tests to show)
     assert "| exp2_h_proxy | with_human_data | Bayes-Nash |" in table and "Paper's claims" in table
