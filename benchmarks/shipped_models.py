@@ -1,7 +1,7 @@
 """Every shipped model with its training partner, per layout and training seed, beside the layout's
 human-human anchor.
 
-For each ``bnash/models/<layout>/<name>_s<seed>.pt``: PPO_SP with itself, PPO_noop^p with PPO_SP of
+For each ``bnash/models/<layout>/<name>_s<seed>.pt`` of the replication's stages: PPO_SP with itself, PPO_noop^p with PPO_SP of
 the same seed at noop rate p, PPO_BC with BC of the same seed, BC and H_proxy with themselves. 20
 episodes of 400 steps each, 10 in each seat (a model trained in both seats; in some kitchens one
 seat of a player beside a staying partner cannot score). The anchor is the mean return of the
@@ -39,6 +39,9 @@ FILE = re.compile(r"(?P<name>.+)_s(?P<seed>\d+)\.pt$")
 
 
 CLONES = ("bc", "h_proxy")
+#: The replication's stages (bnash pipeline). The population stages (fcp, ppo_sp_at<steps>, ppo_bias_*,
+#: br_*) have other partners and their own tables.
+STAGES = ("ppo_sp", "ppo_noop0", "ppo_noop0.25", "ppo_noop0.5", "ppo_noop0.75", "ppo_noop1", "ppo_bc", *CLONES)
 
 
 def training_partner_spec(name: str) -> str:
@@ -69,7 +72,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=20, help="episodes per model, half in each seat")
     args = parser.parse_args()
     anchors = json.loads((RESULTS / "human_anchors.json").read_text())
-    files = sorted(p for p in MODELS.glob("*/*.pt") if FILE.match(p.name))
+    files = sorted(p for p in MODELS.glob("*/*.pt") if (m := FILE.match(p.name)) and m["name"] in STAGES)
     rows: dict[tuple[str, str], dict[int, float]] = {}
     bare: dict[tuple[str, str], dict[int, float]] = {}  # the clones' files without their unstuck rule
     for path in tqdm(files, desc="shipped models"):
