@@ -330,8 +330,10 @@ def tracking_serve(cfg: DictConfig) -> None:
 
     conf = _to_object(cfg)
     assert isinstance(conf, TrackingServeConfig)
-    server = TrackingServer(Path(conf.state_dir), conf.host, conf.port, os.environ.get(DB_URI_ENV) or None,
-                            conf.workers, conf.default_permission.value, conf.pg_user, conf.postgres_bin)
+    server = TrackingServer(Path(conf.state_dir), host=conf.host, port=conf.port,
+                            db_uri=os.environ.get(DB_URI_ENV) or None, workers=conf.workers,
+                            default_permission=conf.default_permission.value, pg_user=conf.pg_user,
+                            postgres_bin=conf.postgres_bin)
     try:
         url = server.start()
     except TrackingServerError as err:
@@ -383,7 +385,7 @@ def _usage() -> str:
 def _run_app(command: str, app: Callable[[], None]) -> None:
     """Run a Hydra app. A config that does not compose (an unknown key, a value of the wrong type or
     outside an enum's names) ends the command with one line naming it, as every other bad value does."""
-    from hydra.errors import ConfigCompositionException
+    from hydra.errors import ConfigCompositionException, OverrideParseException
 
     if os.environ.get(_HYDRA_FULL_ERROR):  # the user asked for Hydra's own report, with its stack trace
         app()
@@ -391,6 +393,13 @@ def _run_app(command: str, app: Callable[[], None]) -> None:
     os.environ[_HYDRA_FULL_ERROR] = "1"  # Hydra raises then, rather than printing its report and exiting
     try:
         app()
+    except OverrideParseException as err:
+        # Hydra's grammar reads an unquoted noop(ppo_sp,0.5) as a call of a function of its own.
+        lines = [line.strip() for line in err.message.splitlines() if line.strip()]
+        reason = lines[1] if len(lines) > 1 else lines[0] if lines else ""
+        key, _, value = err.override.partition("=")
+        hint = f"; quote a spec with parentheses for Hydra: {key}='\"{value}\"'" if "(" in value else ""
+        sys.exit(f"bnash {command}: cannot read the override {err.override}: {reason}{hint}")
     except ConfigCompositionException as err:
         what = " ".join(line.strip() for line in str(err).splitlines() if line.strip())
         why = str(err.__cause__ or "").strip().splitlines()[:1]  # OmegaConf's reason; its key and type follow

@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +55,8 @@ def check_players(layout: str, players: list[Player], seeds: list[int], episodes
     load_layout(layout)
     if not seeds:
         raise EvaluationConfigError("seeds is empty: give at least one seed")
+    if negative := [s for s in seeds if s < 0]:
+        raise EvaluationConfigError(f"seeds {list(seeds)} has negative seeds {negative}: seeds are integers >= 0")
     if episodes_per_seed < 2 or episodes_per_seed % 2:
         raise EvaluationConfigError(
             f"episodes_per_seed must be an even number >= 2 (half in each position), got {episodes_per_seed}"
@@ -219,11 +221,12 @@ def experiment_command(cfg: ExperimentConfig, log: Any = print, specs: Specs | N
             figure = results_bar_chart(chart, out_dir / f"figure2_{exp_name}.png",
                                        f"{exp_name}: agents paired with {partner.name} on {layout}")
             tracking.log_artifact(parent_id, figure)
-    _fill_relative_gains(rows, results)
-    tests = claim_tests(results)
+    bayes_nash = {a.name for agents in conditions.values() for a in agents if a.is_bayes_nash}
+    _fill_relative_gains(rows, results, bayes_nash)
+    tests = claim_tests(results, bayes_nash)
     for row in rows:
         test = tests.get(f"{row['experiment']}/{row['condition']}")
-        if test and "bayes" in row["agent"].lower():
+        if test and row["agent"] in bayes_nash:
             row["p (one-sided Welch)"] = "; ".join(f"{t['claim']}: p = {t['p']:.3g}" for t in test)
     table = format_table(rows, ["experiment", "condition", "agent", "sparse return", "vs. best baseline",
                                 "p (one-sided Welch)", "fallback rate", "constant games", "distinct robot sequences",
@@ -260,15 +263,17 @@ CLAIM_TESTS = {
 }
 
 
-def claim_tests(results: dict[str, Any]) -> dict[str, list[dict[str, Any]]]:
-    """Welch's t-test (one-sided, scipy) of each claim: Bayes-Nash > factor x baseline, per-seed means."""
+def claim_tests(results: dict[str, Any], bayes_nash: Collection[str]) -> dict[str, list[dict[str, Any]]]:
+    """Welch's t-test (one-sided, scipy) of each claim: Bayes-Nash > factor x baseline, per-seed means.
+
+    ``bayes_nash`` names the Bayes-Nash agents; each condition's first one is tested."""
     from scipy import stats
 
     out: dict[str, list[dict[str, Any]]] = {}
     for key, checks in CLAIM_TESTS.items():
         exp, cond = key.split("/")
         agents = results.get(exp, {}).get(cond, {})
-        bayes = next((v for a, v in agents.items() if "bayes" in a.lower()), None)
+        bayes = next((v for a, v in agents.items() if a in bayes_nash), None)
         for baseline, factor in checks:
             if bayes is None or baseline not in agents or len(bayes["per_seed"]) < 2:
                 continue
@@ -283,12 +288,12 @@ def claim_tests(results: dict[str, Any]) -> dict[str, list[dict[str, Any]]]:
     return out
 
 
-def _fill_relative_gains(rows: list[dict[str, Any]], results: dict[str, Any]) -> None:
-    """Bayes-Nash's gain over the best non-Bayes-Nash agent of its condition, in percent."""
+def _fill_relative_gains(rows: list[dict[str, Any]], results: dict[str, Any], bayes_nash: Collection[str]) -> None:
+    """Each Bayes-Nash agent's gain over the best other agent of its condition, in percent."""
     for row in rows:
-        if "bayes" not in row["agent"].lower():
+        if row["agent"] not in bayes_nash:
             continue
-        others = [v["mean"] for a, v in results[row["experiment"]][row["condition"]].items() if "bayes" not in a.lower()]
+        others = [v["mean"] for a, v in results[row["experiment"]][row["condition"]].items() if a not in bayes_nash]
         if others and max(others) > 0:
             mine = results[row["experiment"]][row["condition"]][row["agent"]]["mean"]
             row["vs. best baseline"] = f"{100 * (mine / max(others) - 1):+.0f}%"

@@ -238,15 +238,15 @@ class TrackingServer:
         db_uri: a PostgreSQL database the lab runs, for the runs; None: bnash's own in state_dir.
             The auth app keeps its users in a second database beside it (``<db>_auth``).
         workers: the server's worker processes.
-        http_server: ``gunicorn`` (threaded workers, ``threads`` each), or ``uvicorn``, MLflow's
-            default, which serves its FastAPI routes too.
-        threads: request threads per gunicorn worker.
         default_permission: what a signed-in user may do with others' experiments (MLflow's basic auth:
             READ, EDIT, MANAGE or NO_PERMISSIONS; ``bnash tracking serve``'s schema checks it).
         pg_user: the system user bnash's PostgreSQL runs as when this process is root.
         postgres_bin: the folder of initdb and pg_ctl; None: Debian's.
         netns: a network namespace to run MLflow's server in (``ip netns``; the tests' clusters);
             PostgreSQL answers on a Unix socket, which every namespace reaches.
+        http_server: ``gunicorn`` (threaded workers, ``threads`` each), or ``uvicorn``, MLflow's
+            default, which serves its FastAPI routes too.
+        threads: request threads per gunicorn worker.
     """
 
     state_dir: Path
@@ -254,12 +254,12 @@ class TrackingServer:
     port: int = 5000
     db_uri: str | None = None
     workers: int = 2
-    http_server: str = "gunicorn"
-    threads: int = _GUNICORN_THREADS
     default_permission: str = "READ"
     pg_user: str = "postgres"
     postgres_bin: str | None = None
     netns: str | None = None
+    http_server: str = "gunicorn"
+    threads: int = _GUNICORN_THREADS
 
     def __post_init__(self) -> None:
         self.state_dir = Path(self.state_dir).resolve()

@@ -142,7 +142,7 @@ def test_claim_tests_are_one_sided_welch_tests_on_the_per_seed_means() -> None:
 
     results = {"exp2_h_proxy": {"without_human_data": {
         "PPO_SP": entry([100.0, 110, 105]), "PPO_noop0.75": entry([150.0, 160, 155]), "Bayes-Nash": entry([160.0, 170, 168])}}}
-    tests = {t["claim"]: t["p"] for t in claim_tests(results)["exp2_h_proxy/without_human_data"]}
+    tests = {t["claim"]: t["p"] for t in claim_tests(results, {"Bayes-Nash"})["exp2_h_proxy/without_human_data"]}
     expected = stats.ttest_ind([160, 170, 168], [150, 160, 155], equal_var=False, alternative="greater").pvalue
     assert tests["> PPO_noop0.75"] == pytest.approx(expected)
     assert tests["> PPO_SP"] < 0.01 and tests["> 1.4 x PPO_SP"] < 0.05  # 1.4 x 105 = 147, well below 166

@@ -70,6 +70,11 @@ def test_pipeline_checks_every_stage_before_the_first(tmp_path: Path) -> None:
         (["train", "sp", "snapshot_at=[600,-1]"], "bnash train sp: snapshot_at must list env steps >= 0, got [600, -1]"),
         (["train", "sp", "partner.kind=both"], "Invalid value 'both', expected one of [self_play, fixed, population]"),
         (["evaluate", "episodes_per_seed=many"], "Value 'many' of type 'str' could not be converted to Integer"),
+        (["evaluate", "seeds=[-1]"], "bnash evaluate: seeds [-1] has negative seeds [-1]: seeds are integers >= 0"),
+        # A spec typed as a user would, unquoted: Hydra's grammar takes noop(...) for a function of its own.
+        (["evaluate", "partner.policy=noop(ppo_sp,0.5)"], "bnash evaluate: cannot read the override"
+         " partner.policy=noop(ppo_sp,0.5): HydraException while evaluating 'noop(ppo_sp,0.5)': Unknown function"
+         " 'noop'; quote a spec with parentheses for Hydra: partner.policy='\"noop(ppo_sp,0.5)\"'"),
     ],
 )
 def test_a_bad_value_is_one_line_before_any_work(args: list[str], message: str, tmp_path: Path) -> None:
