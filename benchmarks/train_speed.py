@@ -40,7 +40,6 @@ os.environ.setdefault("RAY_DEDUP_LOGS", "0")
 
 import gymnasium as gym
 import numpy as np
-import ray
 from omegaconf import OmegaConf
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
@@ -52,6 +51,7 @@ from bnash.env.layouts import load_layout
 from bnash.episodes import mean_and_stderr, sparse_returns_in_both_seats
 from bnash.policies.base import NoopPartner
 from bnash.policies.registry import resolve_policy, shipped_path
+from bnash.runtime.ray_session import start_local_ray
 from bnash.train.module import BnashPPOModule
 from bnash.train.ppo import SHARED, build_rllib_config, net_spec
 
@@ -239,7 +239,7 @@ def main() -> None:
 
     torch.set_num_threads(shipped_torch_threads())  # the learner runs in this process, as in bnash train sp
     shipped = shipped_settings()
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, _node_ip_address="127.0.0.1")
+    session = start_local_ray(num_cpus=2, log_to_driver=False)  # loopback only, ended with this process
     try:
         ours = throughput(shipped, iterations)
         stock = throughput(shipped_settings(**STOCK), iterations)
@@ -247,7 +247,7 @@ def main() -> None:
         profiles = {"batched": profile(shipped, max(2, iterations // 2)),
                     "stock": profile(shipped_settings(**STOCK), max(2, iterations // 2))}
     finally:
-        ray.shutdown()
+        session.stop()
     ratio = ours["env_steps_per_s"] / reference["env_steps_per_s"]
     print(f"PPO env steps/s on 2 cores, PPO settings of conf/train/sp.yaml ({shipped.num_epochs} epochs,"
           f" batch {shipped.train_batch_size}, minibatch {shipped.minibatch_size}), {iterations} iterations after a warm-up:")

@@ -250,12 +250,13 @@ def test_bad_observation_lists_the_allowed_values() -> None:
 
 @pytest.mark.slow
 def test_ppo_trains_one_iteration_and_anneals_shaping() -> None:
-    import ray
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
     from ray.rllib.utils.metrics import ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME
 
-    ray.init(num_cpus=2, include_dashboard=False, _temp_dir="/tmp/ray_helper2")
+    from bnash.runtime.ray_session import start_local_ray
+
+    session = start_local_ray(2, "/tmp/ray_helper2")
     algo = None
     try:
         config = (
@@ -285,7 +286,7 @@ def test_ppo_trains_one_iteration_and_anneals_shaping() -> None:
     finally:
         if algo is not None:
             algo.stop()
-        ray.shutdown()
+        session.stop()
 
 
 def test_a_partner_with_its_own_encoding_and_a_mixed_partner_share() -> None:

@@ -148,14 +148,14 @@ def test_local_sweep_survives_failing_jobs(tmp_path: Path) -> None:
 @pytest.fixture
 def running_ray() -> Iterator[None]:
     """A local 2-CPU Ray started by the test itself, so the launcher must reuse it and leave it running."""
-    import ray
+    from bnash.runtime.ray_session import start_local_ray
 
     ray_tmp = _short_tmp("inproc")
-    ray.init(address="local", num_cpus=2, include_dashboard=False, _temp_dir=str(ray_tmp), log_to_driver=False)
+    session = start_local_ray(2, str(ray_tmp), log_to_driver=False)
     try:
         yield
     finally:
-        ray.shutdown()
+        session.stop()
         _kill_leftovers(ray_tmp)
         shutil.rmtree(ray_tmp, ignore_errors=True)
 

@@ -19,6 +19,7 @@ from bnash.env.layouts import load_layout
 from bnash.env.state import start_state
 from bnash.policies.artifact import EncodingSpec, load_policy, save_policy
 from bnash.policies.nets import NetSpec, PolicyNet
+from bnash.runtime.ray_session import start_local_ray
 from bnash.train.module import FrozenPartnerModule
 
 pytestmark = pytest.mark.slow
@@ -28,9 +29,9 @@ TINY = [*TINY_PPO, "checkpoint_every_iterations=1"]
 
 @pytest.fixture(scope="module")
 def local_ray(tmp_path_factory):
-    ray.init(num_cpus=2, include_dashboard=False, _temp_dir=str(tmp_path_factory.mktemp("ray")), log_to_driver=False)
+    session = start_local_ray(2, str(tmp_path_factory.mktemp("ray")), log_to_driver=False)
     yield
-    ray.shutdown()
+    session.stop()
 
 
 @pytest.fixture(scope="module")
