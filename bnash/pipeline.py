@@ -236,8 +236,9 @@ def run_pipeline(cfg: PipelineConfig, log: Any = print) -> dict[str, Any]:
             run = stages_to_run(cfg, stages)
             for stage in (s for s in phase if s in enabled_stages(cfg)):
                 if stage not in run:
-                    log(f"[pipeline] seed {seed}: {stage} exists"
-                        f" ({', '.join(f.name for f in stages['outputs'][stage])}), skipped")
+                    log(f"[pipeline] seed {seed}: {stage} skipped, its files exist"
+                        f" ({', '.join(str(f) for f in stages['outputs'][stage])}); overwrite=true trains it again,"
+                        " or give another models_root")
                     continue
                 members = stages[stage] if stage in MULTI_MEMBER else [stages[stage]]
                 resuming = any(isinstance(m, PPOTrainConfig) and m.resume for m in members)

@@ -147,4 +147,5 @@ def test_pipeline_population_stages_train_skip_and_name_their_partners(tmp_path:
     capsys.readouterr()
     main(args)  # everything exists: every stage is skipped
     out = capsys.readouterr().out
-    assert "seed 1: fcp exists (fcp_s1.pt), skipped" in out and "training" not in out
+    assert f"seed 1: fcp skipped, its files exist ({models / 'fcp_s1.pt'}); overwrite=true trains it again" in out
+    assert "training" not in out
