@@ -60,14 +60,18 @@ class MlflowSweepCallback(Callback):
         root: the tracking folder.
         name: the parent run's name (default: the sweep folder's name).
         results_dir: where the results table and figure go (default: ``<hydra.sweep.dir>/results``).
+        overwrite: replace the results a ``results_dir`` already holds; otherwise the sweep is refused
+            before it starts (the shipped sweeps name ``benchmarks/results/sweeps/<name>``, relative
+            to where bnash runs, so a sweep from the checkout would replace the shipped results).
     """
 
     def __init__(self, experiment: str = "bnash-sweeps", root: str = "mlruns", name: str | None = None,
-                 results_dir: str | None = None) -> None:
+                 results_dir: str | None = None, overwrite: bool = False) -> None:
         self.experiment = experiment
         self.root = root
         self.name = name
         self.results_dir = results_dir
+        self.overwrite = overwrite
         # Only plain data is kept: Hydra ships its callbacks to the launcher's workers, so this
         # object must stay picklable.
         self.run_id: str | None = None
@@ -89,6 +93,11 @@ class MlflowSweepCallback(Callback):
             tracking.check_root(self.root)
         except tracking.TrackingError as err:
             sys.exit(f"bnash sweep: {err}")
+        held = results_held(self.results_dir) if self.results_dir and not self.overwrite else []
+        if held:
+            sys.exit(f"bnash sweep: results_dir {self.results_dir} already holds a sweep's results ({', '.join(held)}):"
+                     " hydra.callbacks.mlflow_sweep.overwrite=true replaces them, or give another"
+                     " hydra.callbacks.mlflow_sweep.results_dir")
         launcher = OmegaConf.select(config, "hydra.launcher")
         if launcher is not None and str(launcher.get("_target_", "")).endswith(".BnashRayLauncher"):
             from hydra.utils import instantiate
@@ -150,6 +159,14 @@ class MlflowSweepCallback(Callback):
             tracking.log_artifact(run_id, path, RESULTS_ARTIFACT_DIR)
         print(f"bnash sweep {self.sweep_name}: results in {out_dir} (written in {time.time() - ended_s:.1f} s)",
               file=sys.stderr)
+
+
+RESULT_FILES = ("results.json", "results.md", "results.csv", FIGURE_FILE)
+
+
+def results_held(results_dir: str) -> list[str]:
+    """The result files of an earlier sweep in ``results_dir``."""
+    return [name for name in RESULT_FILES if (Path(results_dir) / name).exists()]
 
 
 #: Overrides that do not change what a job computes, left out of its key.

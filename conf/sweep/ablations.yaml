@@ -25,7 +25,10 @@ hydra:
       experiment: ${tracking.experiment}
       root: ${tracking.root}
       name: ablations
-      results_dir: benchmarks/results/sweeps/ablations  # the table and figure (relative to where bnash runs)
+      # null: <hydra.sweep.dir>/results. The shipped results were written with
+      # hydra.callbacks.mlflow_sweep.results_dir=benchmarks/results/sweeps/ablations (and overwrite=true to redo them).
+      results_dir: null
+      overwrite: false  # true: replace the results results_dir already holds (else refused)
 agent:
   kind: bayes_nash
   types: [ppo_sp, ppo_noop0.75]

@@ -20,7 +20,10 @@ hydra:
       experiment: ${tracking.experiment}
       root: ${tracking.root}
       name: hmm
-      results_dir: benchmarks/results/sweeps/hmm  # the table and figure (relative to where bnash runs)
+      # null: <hydra.sweep.dir>/results. The shipped results were written with
+      # hydra.callbacks.mlflow_sweep.results_dir=benchmarks/results/sweeps/hmm (and overwrite=true to redo them).
+      results_dir: null
+      overwrite: false  # true: replace the results results_dir already holds (else refused)
 seeds: [0, 1, 2, 3, 4]  # episode seeds (seed s plays training seed s's models; cramped_room ships seeds 0-4)
 episodes_per_seed: 10  # per seed, half in each player position: sizes the sweep (see the top)
 parallel: false

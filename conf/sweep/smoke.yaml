@@ -17,6 +17,7 @@ hydra:
       root: ${tracking.root}
       name: smoke
       results_dir: null  # the results table and figure; null: <hydra.sweep.dir>/results
+      overwrite: false  # true: replace the results results_dir already holds (else refused)
 agent:
   kind: policy
 partner:

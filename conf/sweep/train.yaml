@@ -17,3 +17,4 @@ hydra:
       root: ${tracking.root}
       name: train
       results_dir: null  # the results table and figure; null: <hydra.sweep.dir>/results
+      overwrite: false  # true: replace the results results_dir already holds (else refused)

@@ -228,3 +228,24 @@ def test_a_sweep_killed_partway_is_finished_under_the_same_parent_by_skip_finish
     # The re-run's table has both jobs, the skipped one as the run the first attempt finished.
     rows = {row["partner.params.block"]: row for row in _results(tmp_path / "multirun" / "results")["rows"]}
     assert rows[False]["run_id"] == done.info.run_id and rows[True]["status"] == "FINISHED"
+
+
+def test_a_sweep_does_not_replace_the_results_a_folder_holds(tmp_path: Path) -> None:
+    """The shipped sweeps write into benchmarks/results/sweeps/<name>: a sweep run again from the
+    checkout is refused before it starts, unless overwrite=true."""
+    held = tmp_path / "results"
+    held.mkdir()
+    (held / "results.json").write_text('{"sweep": "shipped"}')
+    root = tmp_path / "mlruns"
+    out = _sweep(tmp_path, f"tracking.root={root}", "agent.policy=random,stay",
+                 f"hydra.callbacks.mlflow_sweep.results_dir={held}", check=False)
+    assert out.returncode != 0
+    last = out.stderr.strip().splitlines()[-1]
+    assert last == (f"bnash sweep: results_dir {held} already holds a sweep's results (results.json):"
+                    " hydra.callbacks.mlflow_sweep.overwrite=true replaces them, or give another"
+                    " hydra.callbacks.mlflow_sweep.results_dir"), last
+    assert (held / "results.json").read_text() == '{"sweep": "shipped"}'
+    assert not (root / "mlflow.db").exists()  # refused before the parent run, or any job, opened
+    out = _sweep(tmp_path, f"tracking.root={root}", "agent.policy=random", f"hydra.callbacks.mlflow_sweep.results_dir={held}",
+                 "hydra.callbacks.mlflow_sweep.overwrite=true")
+    assert _results(held)["jobs"] == 1

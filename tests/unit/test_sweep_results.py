@@ -107,7 +107,7 @@ def test_the_files_show_blank_cells_and_the_figure_draws_every_shape(tmp_path: P
 
 
 @pytest.mark.parametrize("name", ["k_horizon", "hmm", "types", "ablations"])
-def test_each_shipped_sweep_states_its_size_and_writes_under_benchmarks(name: str) -> None:
+def test_each_shipped_sweep_states_its_size_and_writes_into_its_own_folder(name: str) -> None:
     register_configs()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose("evaluate", overrides=[f"+sweep={name}"], return_hydra_config=True)
@@ -116,7 +116,10 @@ def test_each_shipped_sweep_states_its_size_and_writes_under_benchmarks(name: st
     stated = re.search(r"= (\d+) jobs of (\d+) seeds x (\d+) episodes", header)
     assert stated, f"conf/sweep/{name}.yaml does not state its size"
     assert [int(g) for g in stated.groups()] == [len(jobs), len(cfg.seeds), cfg.episodes_per_seed]
-    assert cfg.hydra.callbacks.mlflow_sweep.results_dir == f"benchmarks/results/sweeps/{name}"
+    # Not into benchmarks/results/sweeps/<name>, where its shipped results are: a sweep run from the
+    # checkout would replace them (the callback refuses a results_dir that holds results anyway).
+    assert cfg.hydra.callbacks.mlflow_sweep.results_dir is None
+    assert f"results_dir=benchmarks/results/sweeps/{name}" in header  # how the shipped results were made
 
 
 def test_heatmaps_share_a_colour_scale_within_a_column_not_across_partners() -> None:
