@@ -124,6 +124,20 @@ def player_params(cfg: PlayerConfig) -> dict[str, Any]:
     return {"name": name, "kind": "policy", "policy": cfg.policy}
 
 
+def used_settings(cfg: PlayerConfig) -> dict[str, Any]:
+    """The fields of ``cfg`` that build the player, as a dict: a run logs these, not the ones its
+    kind ignores (a user's class has no ``policy``; a policy no ``bayes_nash`` or ``types``)."""
+    settings = dataclasses.asdict(cfg)
+    ignored: tuple[str, ...]
+    if cfg._target_:
+        ignored = ("kind", "policy", "types", "bayes_nash")
+    elif is_bayes_nash(cfg):
+        ignored = ("policy", "_target_", "params")
+    else:
+        ignored = ("types", "bayes_nash", "_target_", "params")
+    return {k: v for k, v in settings.items() if k not in ignored}
+
+
 def shipped_names(cfg: PlayerConfig) -> list[str]:
     """The shipped model names a player needs: its policy, or every type's robot and human."""
     if cfg._target_:

@@ -118,6 +118,8 @@ class MlflowSweepCallback(Callback):
             self.jobs = sweep_jobs(sweeper_params, list(config.hydra.overrides.task))
         except Exception as err:  # e.g. a glob sweep, which needs Hydra's config loader: no table then
             print(f"bnash sweep {name}: its jobs are not known, the results will be empty ({err})", file=sys.stderr)
+        if ignored := ignored_axes(config, self.jobs):
+            sys.exit(f"bnash sweep: {ignored}")
         self.run_id = tracking.open_run(self.experiment, f"sweep/{name}", params=params, root=self.root,
                                         tags={"kind": "sweep", "sweep_name": name, SWEEP_HASH_TAG: digest},
                                         resume_run_id=resume)
@@ -159,6 +161,29 @@ class MlflowSweepCallback(Callback):
             tracking.log_artifact(run_id, path, RESULTS_ARTIFACT_DIR)
         print(f"bnash sweep {self.sweep_name}: results in {out_dir} (written in {time.time() - ended_s:.1f} s)",
               file=sys.stderr)
+
+
+def ignored_axes(config: Any, jobs: Sequence[SweepJob]) -> str:
+    """Why the sweep varies a player setting that its player never reads (``partner.policy`` beside a
+    ``partner._target_``, say): each value would run the same job again. "" if it varies none."""
+    from bnash.config import PlayerConfig
+    from bnash.players import used_settings
+
+    for seat in ("agent", "partner"):
+        node = OmegaConf.select(config, seat)
+        if node is None or OmegaConf.get_type(node) is not PlayerConfig:
+            continue
+        player = OmegaConf.to_object(node)
+        assert isinstance(player, PlayerConfig)
+        used = used_settings(player)
+        for axis in sweep_axes(jobs):
+            owner, _, rest = axis.lstrip("+~").partition(".")
+            setting = rest.split(".")[0]
+            if owner == seat and rest and setting not in used:
+                built_by = f"{seat}._target_={player._target_}" if player._target_ else f"{seat}.kind={player.kind}"
+                return (f"the sweep varies {axis}, which a player built by {built_by} never reads: its values would"
+                        f" run the same job; leave {axis} out of the sweep")
+    return ""
 
 
 RESULT_FILES = ("results.json", "results.md", "results.csv", FIGURE_FILE)

@@ -23,7 +23,7 @@ from bnash.evaluate.harness import MissingModelError, PairingResult, evaluate_pa
 from bnash.evaluate.parallel import ray_unit_runner, use_ray
 from bnash.evaluate.published import carroll_text
 from bnash.evaluate.report import format_table, log_pairing, pairing_metrics, write_pairing_artifacts
-from bnash.players import Player, check_player, is_bayes_nash, player_params
+from bnash.players import Player, check_player, is_bayes_nash, player_params, used_settings
 from bnash.plots import results_bar_chart
 
 #: The paper's claims and Carroll et al.'s numbers (REFERENCE §3), printed beside the results.
@@ -107,7 +107,9 @@ def evaluate_command(cfg: EvaluateConfig, log: Any = print, job_key: str | None 
     """
     agent, partner = evaluate_players(cfg)
     layout = load_layout(cfg.env.layout).name
-    params = {"config": dataclasses.asdict(cfg), "agent": agent.name, "partner": partner.name}
+    # Each player's settings as it was built: a user's class logs no policy spec, a policy no Bayes-Nash k.
+    config = dataclasses.asdict(cfg) | {"agent": used_settings(cfg.agent), "partner": used_settings(cfg.partner)}
+    params = {"config": config, "agent": agent.name, "partner": partner.name}
     run_name = f"{agent.name}+{partner.name}" + (f" [{job_key}]" if job_key else "")
     if cfg.skip_finished and job_key:
         done = sweeps.finished_job(cfg.tracking.experiment, job_key, cfg.tracking.root)

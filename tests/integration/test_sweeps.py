@@ -110,7 +110,9 @@ def test_sweep_jobs_are_child_runs_with_params_and_metrics_on_the_server(tmp_pat
         assert t["mlflow.parentRunId"] == parent_id
         params = {p["key"]: p["value"] for p in run["data"]["params"]}
         metrics = {m["key"]: m["value"] for m in run["data"]["metrics"]}
-        assert params["config.agent.kind"] == "policy" and "config.agent.bayes_nash.k" in params
+        # What built the player, not what its kind ignores: a policy logs no Bayes-Nash settings.
+        assert params["config.agent.kind"] == "policy" and "config.agent.bayes_nash.k" not in params
+        assert "config.agent.types" not in params and "config.agent._target_" not in params
         assert "eval/sparse_return" in metrics and "eval/sparse_return_stderr" in metrics
         policies.add(params["config.agent.policy"])
     assert policies == {"random", "stay", "noop(random,0.5)"}
@@ -143,6 +145,7 @@ def test_a_failing_job_is_marked_failed_and_the_others_finish(tmp_path: Path) ->
     by_partner: dict[str, list[str]] = {}
     for r in jobs:
         by_partner.setdefault(r.data.params["config.partner._target_"], []).append(r.info.status)
+        assert "config.partner.policy" not in r.data.params  # a user's class: its policy spec was never used
     assert by_partner["user_partner.Exploding"] and set(by_partner["user_partner.Exploding"]) == {"FAILED"}
     assert by_partner["user_partner.AlwaysInteract"] and set(by_partner["user_partner.AlwaysInteract"]) == {"FINISHED"}
     parents = [r for r in tracking.search_runs("bnash-sweeps", root=root) if r.data.tags.get("kind") == "sweep"]

@@ -11,7 +11,16 @@ from bnash.bayes_nash.agent import BayesNashAgent, BayesNashSettings
 from bnash.config import BayesNashOverrides, PlayerConfig, PlayerKind
 from bnash.env.layouts import load_layout
 from bnash.env.state import start_state
-from bnash.players import Player, PlayerError, build_player, check_player, player_label, player_params, shipped_names
+from bnash.players import (
+    Player,
+    PlayerError,
+    build_player,
+    check_player,
+    player_label,
+    player_params,
+    shipped_names,
+    used_settings,
+)
 from bnash.policies.base import NoopPartner, Policy, StayPolicy, UniformRandomPolicy
 from bnash.policies.registry import UnknownPolicyError
 
@@ -55,6 +64,10 @@ def test_labels_and_params_say_who_plays() -> None:
     assert bayes["bayes_nash"]["k"] == 4 and bayes["types"] == "['ppo_sp']"
     assert "bayes_nash" not in player_params(PlayerConfig(policy="stay"))
     assert player_params(PlayerConfig(_target_="my_pkg.Lazy"))["kind"] == "user_class"
+    # A run logs what built its player: nothing that the player's kind ignores.
+    assert set(used_settings(PlayerConfig(policy="stay"))) == {"name", "kind", "policy"}
+    assert set(used_settings(PlayerConfig(kind=PlayerKind.bayes_nash))) == {"name", "kind", "types", "bayes_nash"}
+    assert set(used_settings(PlayerConfig(_target_="my_pkg.Lazy", params={"a": 1}))) == {"name", "_target_", "params"}
     assert shipped_names(PlayerConfig(policy="noop(ppo_sp,0.5)")) == ["ppo_sp"]
     assert shipped_names(PlayerConfig(kind=PlayerKind.bayes_nash, types=["ppo_bc", "ppo_noop0.75"])) == [
         "bc", "ppo_bc", "ppo_noop0.75", "ppo_sp"]

@@ -128,3 +128,17 @@ def test_heatmaps_share_a_colour_scale_within_a_column_not_across_partners() -> 
     scales = colour_scales([strong, weak, strong - 10, weak + 5], [0, 1, 0, 1])
     assert scales == [(240.0, 260.0), (150.0, 165.0), (240.0, 260.0), (150.0, 165.0)]
     assert colour_scales([np.full((2, 2), np.nan)], [0]) == [(0.0, 1.0)]
+
+
+@pytest.mark.parametrize(("overrides", "ignored"), [
+    (["partner._target_=lazy_cook.LazyCook"], "partner.policy, which a player built by partner._target_=lazy_cook"),
+    (["agent.kind=policy"], "agent.bayes_nash.k, which a player built by agent.kind=policy never reads"),
+    ([], ""),  # k_horizon as shipped: every swept setting is read
+])
+def test_a_swept_setting_its_player_never_reads_is_named(overrides: list[str], ignored: str) -> None:
+    register_configs()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("evaluate", overrides=["+sweep=k_horizon", *overrides], return_hydra_config=True)
+    jobs = sweeps.sweep_jobs({str(k): str(v) for k, v in cfg.hydra.sweeper.params.items()}, ["+sweep=k_horizon"])
+    found = sweeps.ignored_axes(cfg, jobs)
+    assert (ignored in found) if ignored else found == ""
