@@ -138,7 +138,20 @@ def markdown(tables: dict[str, dict[str, Any]], anchors: dict[str, Any]) -> str:
             for key, tests in claims.items():
                 lines.append(f"- {key}: " + "; ".join(f"Bayes-Nash {t['claim']}: p = {t['p']:.3g}" for t in tests))
         lines.append("")
-    lines += ["## The targets", "",
+    summary_rows = ["PPO_SP + PPO_SP", "PPO_SP + H_proxy", "Bayes-Nash (no human data) + H_proxy", "PPO_BC + H_proxy",
+                    "Bayes-Nash (human data) + H_proxy", "BC + H_proxy", "H_proxy + H_proxy"]
+    lines += ["## All layouts", "", "bnash's mean ± SE across training seeds; Carroll et al.'s mean of the two orders in"
+              " brackets.", "", "| layout | " + " | ".join(summary_rows) + " |", "| --- |" + " --- |" * len(summary_rows)]
+    for layout, table in tables.items():
+        by_label = {row["pairing"]: row for row in table["rows"]}
+        cells = []
+        for label in summary_rows:
+            row = by_label[label]
+            error = f" ± {row['stderr']:.1f}" if row["stderr"] is not None else ""
+            carroll = f" ({carroll_mean(layout, row['carroll_pairing']):.1f})" if row["carroll_pairing"] else ""
+            cells.append(f"{row['mean']:.1f}{error}{carroll}")
+        lines.append(f"| {layout} | " + " | ".join(cells) + " |")
+    lines += ["", "## The targets", "",
               "| layout | " + " | ".join(f"{pairing} {kind} Carroll" for pairing, kind in TARGETS) + " |",
               "| --- |" + " --- |" * len(TARGETS)]
     for layout, table in tables.items():

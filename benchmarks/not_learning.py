@@ -8,7 +8,8 @@ Three findings, each from files already in the repository (no training, no episo
    cannot reach an onion, a dish, a pot and the serving window cannot score alone. Beside it, each
    (layout, seed)'s learning history (``benchmarks/results/training/``): the best sparse and shaped
    training return and the first step with a soup, and its evaluation with its training partner
-   (``benchmarks/results/shipped_models.json``, both seats).
+   (``benchmarks/results/shipped_models.json``, both seats). Each PPO_noop^p starts from its seed's
+   PPO_SP (``init_from_partner``), so its first iteration's entropy is PPO_SP's.
 2. **The clones (BC and H_proxy).** Early stopping on the validation game(s) a seed holds out: the
    epoch it kept, against the clone's return with itself. Spearman's rank correlation (scipy) across
    all clones, each return taken relative to the mean of its (layout, model) over seeds.
@@ -74,7 +75,10 @@ def noop1_rows(evaluated: dict[str, Any]) -> list[dict[str, Any]]:
                          "evaluation": evaluated[f"{layout}/ppo_noop1"]["per_seed"][str(seed)],
                          "best_train_sparse": max(r["train/sparse_return"] for r in h),
                          "best_train_shaped": max(r["train/shaped_return"] for r in h),
-                         "first_soup_env_steps": first, "env_steps": h[-1]["env_steps"]})
+                         "first_soup_env_steps": first, "env_steps": h[-1]["env_steps"],
+                         "entropy_first": h[0]["train/entropy"], "entropy_max": max(r["train/entropy"] for r in h),
+                         "shaping_off_env_steps": next((r["env_steps"] for r in h if r["train/shaping_factor"] <= 0),
+                                                       None)})
     return rows
 
 
@@ -115,12 +119,15 @@ def markdown(noop1: list[dict[str, Any]], clones: list[dict[str, Any]], clone_co
              " search of the floor); the learning history's best sparse and shaped training returns, its first"
              " soup, and the evaluation with its training partner (both seats, `shipped_models.json`).", "",
              "| layout | seed | seat 0 cannot reach | seat 1 cannot reach | best sparse (train) | best shaped (train)"
-             " | first soup at env step | evaluation |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+             " | first soup at env step | entropy, first / max | shaped reward off at | evaluation |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in noop1:
         blocked = [", ".join(r["blocked_stations"][s]) or "nothing" for s in (0, 1)]
         first = f"{r['first_soup_env_steps']:,.0f}" if r["first_soup_env_steps"] is not None else "never"
+        off = f"{r['shaping_off_env_steps']:,.0f}" if r["shaping_off_env_steps"] is not None else "never"
         lines.append(f"| {r['layout']} | {r['seed']} | {blocked[0]} | {blocked[1]} | {r['best_train_sparse']:.1f} |"
-                     f" {r['best_train_shaped']:.1f} | {first} of {r['env_steps']:,.0f} | {r['evaluation']:.0f} |")
+                     f" {r['best_train_shaped']:.1f} | {first} of {r['env_steps']:,.0f} |"
+                     f" {r['entropy_first']:.2f} / {r['entropy_max']:.2f} | {off} | {r['evaluation']:.0f} |")
     lines += ["", "## The clones: early stopping against their play", "",
               f"Spearman's rank correlation of the epoch early stopping kept with the clone's return with itself"
               f" (relative to its layout and model's mean over seeds), across {clone_corr['n']} clones:"
