@@ -112,7 +112,7 @@ def paired_difference(rows: dict[str, dict[str, Any]], agent: str, reference: st
 
     mine, base = rows[agent]["per_seed"], rows[reference]["per_seed"]
     diff = np.array([mine[s] - base[s] for s in mine if s in base])
-    stderr = float(diff.std(ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else float("nan")
+    stderr = float(stats.sem(diff)) if len(diff) > 1 else float("nan")
     if len(diff) > 1 and diff.std() > 0:
         p = float(stats.ttest_1samp(diff, 0.0, alternative="greater").pvalue)
     else:  # no spread: the sign decides

@@ -94,7 +94,9 @@ def sparse_returns_in_both_seats(layout: Layout, policy: Policy, partner: Policy
 
 def mean_and_stderr(values: np.ndarray) -> tuple[float, float]:
     """Mean and standard error of the mean (ddof = 1; 0 for a single value)."""
+    from scipy import stats  # scipy's standard error, the one every table uses; imported when first needed
+
     values = np.asarray(values, dtype=np.float64)
     if values.size < 2:
         return float(values.mean()), 0.0
-    return float(values.mean()), float(values.std(ddof=1) / np.sqrt(values.size))
+    return float(values.mean()), float(stats.sem(values))

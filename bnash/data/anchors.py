@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import stats
 
 from bnash.env import constants as C
 
@@ -70,6 +71,6 @@ def anchor_summary(returns: GameReturns) -> dict[str, object]:
                                   "steps_max": int(returns.steps.max())}
     for measure in MEASURES:
         values = getattr(returns, measure)
-        stderr = float(values.std(ddof=1) / np.sqrt(values.size)) if values.size > 1 else 0.0
+        stderr = float(stats.sem(values)) if values.size > 1 else 0.0
         summary[measure] = {"mean": float(values.mean()), "stderr": stderr}
     return summary
