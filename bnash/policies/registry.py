@@ -77,6 +77,9 @@ def resolve_policy(spec: str, layout: str, seed: int = 0, models_dir: str | Path
                 f" (train it, or give the path of a policy file)"
             )
         policy = load_policy(path)
+        if policy.layout_name is not None and policy.layout_name != layout:  # a file copied to the wrong folder
+            raise UnknownPolicyError(f"{path} is in the folder of layout {layout!r}, but its metadata says it was"
+                                     f" trained for layout {policy.layout_name!r}")
         policy.name = spec
         return _maybe_unstuck(policy)
     if spec.endswith(".pt") or Path(spec).is_file():

@@ -115,3 +115,18 @@ def test_inference_passes_give_the_module_passes_bit_for_bit(observation: str, s
         assert torch.equal(net.infer_logits(obs), logits)
         assert torch.equal(net.infer_value(obs), value)
         assert logits.std() > 0.1
+
+
+def test_a_model_in_another_layouts_folder_is_refused_naming_both(tmp_path: Path) -> None:
+    import shutil
+
+    from bnash.policies.registry import UnknownPolicyError, resolve_policy, shipped_path
+
+    misplaced = tmp_path / "coordination_ring" / "ppo_sp_s0.pt"
+    misplaced.parent.mkdir()
+    shutil.copyfile(shipped_path("ppo_sp", "cramped_room"), misplaced)
+    with pytest.raises(UnknownPolicyError) as err:
+        resolve_policy("ppo_sp", "coordination_ring", 0, tmp_path)
+    assert str(err.value) == (f"{misplaced} is in the folder of layout 'coordination_ring', but its metadata says it"
+                              " was trained for layout 'cramped_room'")
+    assert resolve_policy("ppo_sp", "cramped_room", 0).layout_name == "cramped_room"  # where it belongs, it loads
