@@ -50,7 +50,6 @@ def test_a_tiny_crossplay_on_ray_matches_direct_pairings(tmp_path: Path, capsys)
                          f"models_root={models}", "fallback_model_seed=0", "parallel=true", "ray.num_cpus=2")
     assert not ray.is_initialized()  # the command's own Ray session has ended
     agents, partners = ["PPO_SP", "BC", "BN"], ["PPO_SP", "BC", "BN", "stay"]
-    assert all(line[f"{a}/{p}"]["mean"] >= 0 for a in agents for p in partners)
     assert line["model_seeds"] == [0] and line["missing"] == []
     assert line["fallback"] == {"PPO_SP": [1], "BC": [1], "BN": [1]}  # stay has no model to fall back from
     assert line["PPO_SP/PPO_SP"]["mean"] > 0
@@ -60,6 +59,9 @@ def test_a_tiny_crossplay_on_ray_matches_direct_pairings(tmp_path: Path, capsys)
     assert np.array(saved["mean"], dtype=float).shape == (3, 4)
     # A cell is the harness's pairing of the same players and seeds, wherever it ran.
     cells = {(c["agent"], c["partner"]): c for c in saved["cells"]}
+    for a in agents:  # the JSON line is the saved table's, and each cell's mean its per-seed means' mean
+        for p in partners:
+            assert line[f"{a}/{p}"]["mean"] == pytest.approx(np.mean(list(cells[a, p]["per_seed"].values())))
     players = {"PPO_SP": PlayerConfig(name="PPO_SP", policy="ppo_sp"), "BC": PlayerConfig(name="BC", policy="bc"),
                "BN": PlayerConfig(name="BN", kind="bayes_nash", types=["ppo_sp", "ppo_noop0.75"])}
     players["BN"].bayes_nash.k, players["BN"].bayes_nash.horizon = 2, 4

@@ -126,7 +126,11 @@ def test_the_readme_scripted_partner_acts_and_cannot_be_a_type(tmp_path: Path, c
 
     summary = _run_evaluate(tmp_path, "agent.kind=policy", "agent.policy=h_proxy", "partner._target_=lazy_cook.LazyCook",
                             "partner.params={laziness:0.25}", capsys=capsys)
-    assert summary["partner"] == "LazyCook(laziness=0.25)" and summary["mean"] >= 0
+    assert summary["partner"] == "LazyCook(laziness=0.25)"
+    direct = evaluate_pairing(Player(PlayerConfig(policy="h_proxy")),
+                              Player(PlayerConfig(_target_="lazy_cook.LazyCook", params={"laziness": 0.25})),
+                              "cramped_room", [0, 1], 1, 30)  # FAST's seeds, episodes and horizon
+    assert summary["mean"] == pytest.approx(direct.summary()[0])  # the command plays the pairing it names
     assert not LazyCook("cramped_room").has_action_probs
     with pytest.raises(ValueError, match="defines no action_probs"):
         load_types([TypeSpec("lazy", "ppo_sp", "lazy_cook.LazyCook")], "cramped_room")
@@ -150,12 +154,17 @@ def test_claim_tests_are_one_sided_welch_tests_on_the_per_seed_means() -> None:
 
 
 def test_a_user_partner_with_params_plays_in_ray_workers(tmp_path: Path, capsys, monkeypatch) -> None:
-    examples = str(Path(__file__).resolve().parents[2] / "examples")
-    monkeypatch.setenv("PYTHONPATH", examples + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    monkeypatch.syspath_prepend(examples)
+    here = str(Path(__file__).resolve().parent)  # user_partner.py, for this process and the Ray workers
+    monkeypatch.setenv("PYTHONPATH", here + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    monkeypatch.syspath_prepend(here)
+    pids = tmp_path / "pids"
+    pids.mkdir()
     main(["evaluate", "env.horizon_steps=30", "seeds=[0,1]", "episodes_per_seed=2", "parallel=true", "gif=false",
-          "agent.kind=policy", "agent.policy=h_proxy", "partner._target_=lazy_cook.LazyCook",
-          "partner.params={laziness:0.5}", f"tracking.root={tmp_path / 'mlruns'}",
+          "agent.kind=policy", "agent.policy=h_proxy", "partner._target_=user_partner.WhereItRuns",
+          f"partner.params={{pid_dir:'{pids}'}}", f"tracking.root={tmp_path / 'mlruns'}",
           f"output_dir={tmp_path / 'out'}", f"hydra.run.dir={tmp_path / 'h'}"])
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert summary["partner"] == "LazyCook(laziness=0.5)" and summary["mean"] >= 0
+    assert summary["partner"].startswith("WhereItRuns(")
+    # The check before any episode builds the partner here; the 4 units (2 seeds x 2 seats) build it in Ray workers.
+    built_in = {int(p.name) for p in pids.iterdir()}
+    assert os.getpid() in built_in and len(built_in - {os.getpid()}) >= 1, built_in

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from bnash import tracking
@@ -23,10 +24,15 @@ def test_main_job_smoke_mode_writes_the_figure_table_and_json(tmp_path: Path, ca
                                   ("with_human_data", ("PPO_BC", "PPO_noop0.75", "Bayes-Nash"))):
             for agent in agents:
                 entry = results[f"{exp}/{condition}/{agent}"]
-                assert set(entry) == {"mean", "stderr"} and entry["mean"] >= 0
+                assert set(entry) == {"mean", "stderr"}
         assert (tmp_path / "out" / f"figure2_{exp}.png").stat().st_size > 5000
     assert results["model_seeds"] == [0]  # one seed, which is shipped
     written = json.loads((tmp_path / "out" / "results.json").read_text())
+    for key, entry in results.items():  # the JSON line is the results file's, entry by entry
+        if key.count("/") == 2:
+            exp, condition, agent = key.split("/")
+            assert entry["mean"] == written[exp][condition][agent]["mean"]
+            assert entry["mean"] == pytest.approx(np.mean(list(written[exp][condition][agent]["per_seed"].values())))
     for condition in written["exp2_h_proxy"].values():
         for entry in condition.values():  # both seats, and their mean is the pairing's (one seed)
             seats = entry["by_position"]
@@ -44,8 +50,10 @@ def test_main_job_smoke_mode_writes_the_figure_table_and_json(tmp_path: Path, ca
     bayes = [r for r in children if r.data.params["agent.name"] == "Bayes-Nash"]
     assert len(bayes) == 4 and all("bnash/fallback_rate" in r.data.metrics for r in bayes)
     assert all("bnash/constant_game_share" in r.data.metrics for r in bayes)
-    # The smoke experiment's bayes_nash settings reached every Bayes-Nash agent: k = 2, H = 4.
-    assert all(r.data.metrics["bnash/mean_num_equilibria"] <= 4 for r in bayes)
+    # Every decision has an equilibrium but the fallbacks', and a 2 x 2 game (the smoke k = 2) has at most 4.
+    for r in bayes:
+        found = r.data.metrics["bnash/mean_num_equilibria"]
+        assert 1 - r.data.metrics["bnash/fallback_rate"] <= found <= 4
     # Every child carries its agent's settings as flat params, the Bayes-Nash ones only on Bayes-Nash.
     for r in bayes:
         p = r.data.params

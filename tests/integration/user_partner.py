@@ -53,3 +53,16 @@ class Holding(AlwaysInteract):
         while self.block and self.hold and os.path.exists(self.hold):
             time.sleep(0.1)
         return super().action_probs(state, seat)
+
+
+class WhereItRuns(AlwaysInteract):
+    """Writes the id of the process that builds it into the folder ``pid_dir``: where a unit ran."""
+
+    name = "where_it_runs"
+
+    def __init__(self, layout: str, pid_dir: str = ".", bias: float = 1.0) -> None:
+        super().__init__(layout, bias)
+        import os
+        from pathlib import Path
+
+        (Path(pid_dir) / str(os.getpid())).touch()
