@@ -41,7 +41,7 @@ from bnash.config import BCTrainConfig, PlayerConfig, TrackingConfig
 from bnash.env.constants import DEFAULT_HORIZON_STEPS
 from bnash.env.layouts import STUDY_LAYOUTS
 from bnash.episodes import mean_and_stderr
-from bnash.evaluate.experiment import run_pairing
+from bnash.evaluate.pairings import run_pairing
 from bnash.evaluate.published import carroll_mean
 from bnash.players import Player
 from bnash.policies.artifact import load_policy

@@ -36,8 +36,8 @@ from bnash.config import PlayerConfig
 from bnash.env.constants import DEFAULT_HORIZON_STEPS
 from bnash.env.layouts import STUDY_LAYOUTS
 from bnash.episodes import mean_and_stderr
-from bnash.evaluate.experiment import run_pairing
 from bnash.evaluate.harness import POSITIONS
+from bnash.evaluate.pairings import run_pairing
 from bnash.evaluate.published import carroll_mean, carroll_text
 from bnash.players import Player
 

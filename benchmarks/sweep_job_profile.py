@@ -44,7 +44,7 @@ BUCKETS = {
     "Hydra's run_job around the command": [("hydra/core/utils.py", "run_job")],
     "the command (bnash evaluate)": [("bnash/cli.py", "evaluate")],
     "its checks before any work": [("bnash/cli.py", "_fail_fast")],
-    "its episodes": [("bnash/evaluate/experiment.py", "run_pairing")],
+    "its episodes": [("bnash/evaluate/pairings.py", "run_pairing")],
     "its artifact files": [("bnash/evaluate/report.py", "write_pairing_artifacts")],
     "tracking calls over HTTP": [("mlflow/utils/rest_utils.py", "http_request")],
 }

@@ -222,7 +222,8 @@ def _check_evaluation(conf: EvaluateConfig | ExperimentConfig | CrossplayConfig)
 
 @hydra.main(config_path=CONF_DIR, config_name="evaluate", version_base="1.3")
 def evaluate(cfg: DictConfig) -> None:
-    from bnash.evaluate.experiment import check_players, evaluate_command, evaluate_players
+    from bnash.evaluate.evaluation import evaluate_command, evaluate_players
+    from bnash.evaluate.pairings import check_players
     from bnash.runtime.ray_session import ray_session
 
     conf = _to_object(cfg)
@@ -306,7 +307,7 @@ def play(cfg: DictConfig) -> None:
 
 @hydra.main(config_path=CONF_DIR, config_name="pipeline", version_base="1.3")
 def pipeline(cfg: DictConfig) -> None:
-    from bnash.evaluate.experiment import EvaluationConfigError
+    from bnash.evaluate.pairings import EvaluationConfigError
     from bnash.pipeline import check_pipeline, run_pipeline
     from bnash.runtime.ray_session import ray_session
 

@@ -128,7 +128,8 @@ def _check_stage(stage: str, cfg: Any, pending: set[str], data_fetched_later: bo
 
 def _check_experiment(cfg: PipelineConfig) -> None:
     """What the experiment's settings say, without the models the training stages have yet to write."""
-    from bnash.evaluate.experiment import check_players, condition_agents
+    from bnash.evaluate.experiment import condition_agents
+    from bnash.evaluate.pairings import check_players
     from bnash.players import check_player
 
     exp = cfg.experiment

@@ -36,8 +36,8 @@ from tqdm import tqdm
 from bnash import tracking
 from bnash.config import CrossplayConfig
 from bnash.env.layouts import load_layout
-from bnash.evaluate.experiment import EvaluationConfigError, check_players
 from bnash.evaluate.harness import POSITIONS, MissingModelError, PairingResult, model_seed_for
+from bnash.evaluate.pairings import EvaluationConfigError, check_players
 from bnash.evaluate.parallel import ray_pairings, timed_pairing, use_ray
 from bnash.evaluate.report import format_table
 from bnash.players import Player, check_player, player_params, shipped_names

@@ -139,7 +139,7 @@ def test_the_readme_scripted_partner_acts_and_cannot_be_a_type(tmp_path: Path, c
 def test_claim_tests_are_one_sided_welch_tests_on_the_per_seed_means() -> None:
     from scipy import stats
 
-    from bnash.evaluate.experiment import claim_tests
+    from bnash.evaluate.claims import claim_tests
 
     def entry(values):
         return {"per_seed": dict(enumerate(values))}
