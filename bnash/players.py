@@ -17,7 +17,6 @@ builds, in this process or in a Ray worker. No Ray, MLflow or Hydra here.
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import inspect
 from dataclasses import dataclass
 from typing import Any
@@ -27,7 +26,7 @@ from bnash.bayes_nash.types import TypeSpec, default_type_spec, load_types
 from bnash.config import PlayerConfig, PlayerKind
 from bnash.env.constants import DEFAULT_HORIZON_STEPS
 from bnash.policies.base import Policy
-from bnash.policies.registry import NOOP_SPEC, is_model_name, resolve_policy
+from bnash.policies.registry import NOOP_SPEC, UnknownPolicyError, is_model_name, policy_class, resolve_policy
 
 PLAYER_KINDS = tuple(k.value for k in PlayerKind)
 
@@ -38,14 +37,10 @@ class PlayerError(ValueError):
 
 def _user_class(cfg: PlayerConfig) -> type[Policy]:
     assert cfg._target_
-    module_name, _, class_name = cfg._target_.rpartition(".")
     try:
-        cls = getattr(importlib.import_module(module_name), class_name)
-    except (ImportError, AttributeError, ValueError) as err:
-        raise PlayerError(f"cannot import _target_ {cfg._target_!r}: {err}") from err
-    if not (inspect.isclass(cls) and issubclass(cls, Policy)):
-        raise PlayerError(f"_target_ {cfg._target_!r} is not a bnash Policy subclass")
-    return cls
+        return policy_class(cfg._target_, what="_target_")
+    except UnknownPolicyError as err:
+        raise PlayerError(str(err)) from err
 
 
 def _type_specs(cfg: PlayerConfig) -> list[TypeSpec | str]:

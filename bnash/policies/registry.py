@@ -108,14 +108,26 @@ def _maybe_unstuck(policy: Policy) -> Policy:
     return policy
 
 
-def _import_policy(path: str, layout: str) -> Policy:
+def policy_class(path: str, what: str = "policy class") -> type[Policy]:
+    """The :class:`Policy` subclass at the import path ``path`` (``package.module.Class``).
+
+    Raises:
+        UnknownPolicyError: it does not import, or is not a Policy subclass; ``what`` names ``path``
+            in the message (``_target_`` for a player's user class).
+    """
     module_name, _, class_name = path.rpartition(".")
     try:
         cls = getattr(importlib.import_module(module_name), class_name)
-    except (ImportError, AttributeError) as err:
-        raise UnknownPolicyError(f"cannot import policy class {path!r}: {err}") from err
+    except (ImportError, AttributeError, ValueError) as err:
+        raise UnknownPolicyError(f"cannot import {what} {path!r}: {err}") from err
     if not (inspect.isclass(cls) and issubclass(cls, Policy)):
-        raise UnknownPolicyError(f"{path!r} is not a bnash Policy subclass (bnash.policies.base.Policy)")
+        raise UnknownPolicyError(f"{what} {path!r} is not a bnash Policy subclass (bnash.policies.base.Policy)")
+    return cls
+
+
+def _import_policy(path: str, layout: str) -> Policy:
+    cls = policy_class(path)
+    class_name = path.rpartition(".")[2]
     params = inspect.signature(cls).parameters
     make: Any = cls  # a user class: its constructor is known only at run time
     policy = make(layout=layout) if "layout" in params else make()
