@@ -42,7 +42,8 @@ from ray.rllib.env.single_agent_episode import SingleAgentEpisode
 from ray.rllib.utils.metrics import EPISODE_LEN_MEAN, EPISODE_RETURN_MEAN
 
 from bnash.env import constants as C
-from bnash.train.game_batch import GameBatch, sample_categorical
+from bnash.policies.base import sample_actions
+from bnash.train.game_batch import GameBatch
 
 BATCHED_ENV = "bnash_game_batch"  # config.env for this runner: it builds its own GameBatch
 METRICS_WINDOW = 100  # episodes the sparse and shaped returns are averaged over
@@ -183,7 +184,7 @@ class BatchedGamesRunner(SingleAgentEnvRunner):
         log_probs = logits - logits.max(axis=1, keepdims=True)
         log_probs -= np.log(np.exp(log_probs).sum(axis=1, keepdims=True))
         if explore or random_actions:
-            actions = sample_categorical(np.exp(log_probs.astype(np.float64)), self.env.rng)
+            actions = sample_actions(np.exp(log_probs.astype(np.float64)), self.env.rng)
         else:
             actions = logits.argmax(axis=1)
         logp = log_probs[np.arange(seats), actions].astype(np.float32)

@@ -48,6 +48,7 @@ from bnash.env.layouts import load_layout
 from bnash.env.observations import Observer
 from bnash.env.state import CELL, DIR, HELD, TIMESTEP, BatchState, start_state
 from bnash.policies.artifact import load_policy
+from bnash.policies.base import sample_actions
 from bnash.train.multiagent_env import EnvSettings, check_shaping_factor, check_share, parse_env_config
 
 PARTNER_KEYS = ("partner_policy", "partner_noop_prob", "partner_population", "partner_weights")  # the frozen partner
@@ -259,7 +260,7 @@ class GameBatch:
             with torch.no_grad():
                 logits = partner.net.logits(torch.from_numpy(np.ascontiguousarray(obs)))
                 probs[rows] = torch.softmax(logits, dim=-1).numpy().astype(np.float64)
-        actions = sample_categorical(probs, self.rng)
+        actions = sample_actions(probs, self.rng)
         noop = self.settings.partner_noop_prob
         if noop > 0.0:
             actions[self.rng.random(count) < noop] = C.STAY
@@ -277,10 +278,3 @@ class GameBatch:
 
     def close(self) -> None:
         """Nothing to release; RLlib closes its envs."""
-
-
-def sample_categorical(probs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """One draw per row of ``probs`` (rows sum to 1), by the inverse of the cumulative sum."""
-    cumulative = np.cumsum(probs, axis=1)
-    draws = rng.random((len(probs), 1)) * cumulative[:, -1:]
-    return np.minimum((cumulative < draws).sum(axis=1), probs.shape[1] - 1).astype(np.int64)

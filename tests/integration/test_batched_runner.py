@@ -14,9 +14,10 @@ from bnash.env import constants as C
 from bnash.env.encoding import num_features
 from bnash.env.layouts import load_layout
 from bnash.policies.artifact import EncodingSpec, save_policy
+from bnash.policies.base import sample_actions
 from bnash.policies.nets import NetSpec, PolicyNet
 from bnash.train.batched_runner import BatchedGamesRunner
-from bnash.train.game_batch import GameBatch, sample_categorical
+from bnash.train.game_batch import GameBatch
 from bnash.train.multiagent_env import OvercookedMultiAgentEnv, set_partner_share_on_runner, set_shaping_factor_on_runner
 from bnash.train.ppo import build_rllib_config
 
@@ -98,7 +99,7 @@ def test_bad_batch_config_names_the_key(config: dict, message: str) -> None:
 
 def test_categorical_draws_follow_the_probabilities() -> None:
     probs = np.tile([0.1, 0.0, 0.6, 0.3, 0.0, 0.0], (200_000, 1))
-    counts = np.bincount(sample_categorical(probs, np.random.default_rng(0)), minlength=6) / len(probs)
+    counts = np.bincount(sample_actions(probs, np.random.default_rng(0)), minlength=6) / len(probs)
     np.testing.assert_allclose(counts, probs[0], atol=0.005)
 
 
