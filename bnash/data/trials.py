@@ -20,11 +20,11 @@ metadata (the agent's spec, the tick length, the person's seat, ...) sit beside 
 from __future__ import annotations
 
 import ast
+import functools
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 from filelock import FileLock
@@ -32,6 +32,7 @@ from filelock import FileLock
 from bnash.env import constants as C
 from bnash.env.layouts import HUMAN_DATA_NAMES, STUDY_LAYOUTS, Layout, LayoutError, load_layout
 from bnash.env.state import BatchState, StateSpec, state_from_dict
+from bnash.files import write_text_whole, write_whole
 
 CACHE_FORMAT = "bnash-human-trials"
 CACHE_VERSION = 1
@@ -182,16 +183,13 @@ def parse_trials(frame: Any, layout_name: str, split: str) -> Trials:
 # --- the cache ---
 
 
+def _save_arrays(file: IO[bytes], arrays: dict[str, np.ndarray]) -> None:
+    np.savez_compressed(file, **arrays)  # type: ignore[arg-type]  # the stub takes **arrays for its allow_pickle: bool
+
+
 def cache_dir(data_dir: str | Path) -> Path:
     return Path(data_dir) / "human_trials" / f"v{CACHE_VERSION}"
 
-
-def _write_whole(path: Path, write: Any) -> None:
-    """Write a file through ``write(file)`` under a temporary name, then rename it into place."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with tmp.open("wb") as f:
-        write(f)
-    os.replace(tmp, path)
 
 
 def save_trials(data_dir: str | Path, trials: list[Trials], source: dict[str, Any]) -> Path:
@@ -207,7 +205,7 @@ def save_trials(data_dir: str | Path, trials: list[Trials], source: dict[str, An
         path.parent.mkdir(parents=True, exist_ok=True)
         arrays = {"state": t.state, "next_state": t.next_state, "joint_action": t.joint_action,
                   "team_reward": t.team_reward, "game": t.game, "worker": t.worker, "step": t.step}
-        _write_whole(path, lambda f, a=arrays: np.savez_compressed(f, **a))
+        write_whole(path, functools.partial(_save_arrays, arrays=arrays))
         layouts.setdefault(t.layout.name, {})[t.split] = {
             "file": str(path.relative_to(root)),
             "transitions": t.num_transitions,
@@ -224,7 +222,7 @@ def save_trials(data_dir: str | Path, trials: list[Trials], source: dict[str, An
         for name, splits in layouts.items():
             kept[name] = {**kept.get(name, {}), **splits}
         manifest = {"format": CACHE_FORMAT, "version": CACHE_VERSION, "source": source, "layouts": kept}
-        _write_whole(manifest_path, lambda f: f.write(json.dumps(manifest, indent=2, sort_keys=True).encode()))
+        write_text_whole(manifest_path, json.dumps(manifest, indent=2, sort_keys=True))
     return manifest_path
 
 

@@ -51,6 +51,7 @@ from bnash.data.trials import (
 from bnash.env import constants as C
 from bnash.env.layouts import Layout, load_layout
 from bnash.env.state import CELL, COUNTERS, DIR, HELD, StateSpec
+from bnash.files import write_text_whole
 
 JOURNAL_FORMAT: Final = "bnash-play-journal"
 JOURNAL_VERSION: Final = 1
@@ -314,9 +315,7 @@ def _existing_play(data_dir: Path, layout: Layout) -> Trials | None:
 
 
 def _write_json_whole(path: Path, payload: Any) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(payload, indent=1, sort_keys=True))
-    os.replace(tmp, path)
+    write_text_whole(path, json.dumps(payload, indent=1, sort_keys=True))
 
 
 @dataclass(frozen=True)

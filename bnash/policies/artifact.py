@@ -26,6 +26,7 @@ from bnash.env import constants as C
 from bnash.env.layouts import load_layout
 from bnash.env.observations import Observer
 from bnash.env.state import BatchState
+from bnash.files import write_whole
 from bnash.policies.base import Policy
 from bnash.policies.nets import NetSpec, PolicyNet
 
@@ -148,10 +149,7 @@ def save_policy(
         "state_dict": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()},
         "metadata": dict(metadata or {}),
     }
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(payload, tmp)
-    tmp.replace(path)  # never leave a half-written policy behind
-    return path
+    return write_whole(path, lambda f: torch.save(payload, f))  # never a half-written policy
 
 
 def load_policy(path: str | Path, greedy: bool = False) -> TorchPolicy:

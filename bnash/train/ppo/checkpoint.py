@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,6 +20,7 @@ from typing import Any
 from bnash import tracking
 from bnash.config import PPOTrainConfig
 from bnash.env.layouts import load_layout
+from bnash.files import write_text_whole
 from bnash.train.ppo.errors import TrainingError
 from bnash.train.ppo.rllib_config import net_spec
 
@@ -218,9 +218,7 @@ def write_checkpoint(algo: Any, cfg: PPOTrainConfig, progress: Progress) -> Prog
         "runner": str(cfg.train.runner),
         "checkpoint": {"sha256": digest, "files": hashes},
     }
-    tmp = run_dir / f"{PROGRESS_FILE}.tmp"
-    tmp.write_text(json.dumps(record))
-    os.replace(tmp, run_dir / PROGRESS_FILE)
+    write_text_whole(run_dir / PROGRESS_FILE, json.dumps(record))
     shutil.rmtree(old, ignore_errors=True)
     return Progress(progress.iteration, progress.env_steps, progress.elapsed_s, progress.history,
                     progress.mlflow_run_id, digest)

@@ -1,0 +1,26 @@
+"""Files written whole: the old content stays until the new one is complete, and no temporary is left."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from bnash.files import write_text_whole, write_whole
+
+
+def test_a_file_is_replaced_whole_or_not_at_all(tmp_path: Path) -> None:
+    target = tmp_path / "progress.json"
+    write_text_whole(target, '{"iteration": 1}')
+    assert target.read_text() == '{"iteration": 1}'
+
+    def half_then_crash(f) -> None:
+        f.write(b'{"iterat')
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        write_whole(target, half_then_crash)
+    assert target.read_text() == '{"iteration": 1}'  # the old file, untouched
+    assert [p.name for p in tmp_path.iterdir()] == ["progress.json"]  # and no temporary left behind
+    write_text_whole(target, '{"iteration": 2}')
+    assert target.read_text() == '{"iteration": 2}'
