@@ -36,6 +36,7 @@ import aiohttp
 import numpy as np
 
 from bnash.play.client import RemoteGame, play_remote, server_process
+from bnash.play.latency import percentile_summary
 from bnash.play.scripted import QuirkyCook
 from bnash.runtime import procfs
 
@@ -60,11 +61,7 @@ def tree_cpu_s(root: int) -> float:
 
 
 def percentiles(values: list[float] | np.ndarray) -> dict[str, float]:
-    arr = np.asarray(values, dtype=np.float64)
-    if arr.size == 0:
-        return {}
-    return {"p50": round(float(np.percentile(arr, 50)), 2), "p95": round(float(np.percentile(arr, 95)), 2),
-            "p99": round(float(np.percentile(arr, 99)), 2), "max": round(float(arr.max()), 2)}
+    return percentile_summary(values, digits=2)
 
 
 def format_row(r: dict[str, Any]) -> str:

@@ -52,6 +52,7 @@ from bnash.env import constants as C
 from bnash.env.layouts import Layout, load_layout
 from bnash.env.state import CELL, COUNTERS, DIR, HELD, StateSpec
 from bnash.files import write_text_whole
+from bnash.play.latency import percentile_summary
 
 JOURNAL_FORMAT: Final = "bnash-play-journal"
 JOURNAL_VERSION: Final = 1
@@ -275,14 +276,6 @@ def csv_rows_2019(layout: Layout, journal: Journal, game: int, round_num: int, e
 # --- the play split ---
 
 
-def _percentiles(values: Sequence[float]) -> dict[str, float]:
-    if not values:
-        return {}
-    arr = np.asarray(values, dtype=np.float64)
-    return {"p50": round(float(np.percentile(arr, 50)), 3), "p95": round(float(np.percentile(arr, 95)), 3),
-            "max": round(float(arr.max()), 3)}
-
-
 def journal_trials(layout: Layout, journal: Journal, game: int) -> Trials:
     """The journal's steps as one game of :class:`~bnash.data.trials.Trials` (split ``play``)."""
     steps = journal.steps
@@ -369,8 +362,8 @@ def _add_game(data_dir: Path, layout: Layout, journal: Journal, ended: str) -> F
         "agent": head["agent"], "tick_ms": head["tick_ms"], "human_seat": head["human_seat"],
         "horizon_steps": head["horizon_steps"], "steps": len(steps), "ended": ended,
         "score": int(sum(sum(s["sparse_reward"]) for s in steps)), "started_utc": head["started_utc"],
-        "tick_lateness_ms": _percentiles([s["lateness_ms"] for s in steps]),
-        "agent_ms": _percentiles([s["agent_ms"] for s in steps if s.get("agent_ms") is not None]),
+        "tick_lateness_ms": percentile_summary([s["lateness_ms"] for s in steps]),
+        "agent_ms": percentile_summary([s["agent_ms"] for s in steps if s.get("agent_ms") is not None]),
         "journal": str(Path("play") / "journal" / "done" / journal.path.name),
     }
     new = journal_trials(layout, journal, game)

@@ -46,6 +46,7 @@ from aiohttp import WSMsgType, web
 from bnash.env import constants as C
 from bnash.env.layouts import Layout
 from bnash.play.game import SEAT_COLOURS, LiveGame, warm_up
+from bnash.play.latency import percentile_summary
 from bnash.play.recording import FSYNC_EVERY_S, FinalizedGame, JournalWriter, journal_dir
 from bnash.play.workers import AgentBuild, WorkerError, WorkerPool
 
@@ -91,17 +92,11 @@ class ServerStats:
     agent_cpu_ms: deque[float] = field(default_factory=lambda: deque(maxlen=STATS_WINDOW_TICKS))
 
     def summary(self) -> dict[str, Any]:
-        def pct(values: deque[float]) -> dict[str, float]:
-            if not values:
-                return {}
-            arr = np.asarray(values)
-            return {q: round(float(np.percentile(arr, p)), 3) for q, p in (("p50", 50), ("p95", 95), ("p99", 99))} | {
-                "max": round(float(arr.max()), 3), "mean": round(float(arr.mean()), 3)}
-
         return {"games_started": self.games_started, "games_finished": self.games_finished,
                 "ignored_messages": self.ignored_messages, "overruns": self.overruns,
                 "agent_late_ticks": self.agent_late_ticks, "errors": self.errors, "ticks": len(self.lateness_ms),
-                "lateness_ms": pct(self.lateness_ms), "agent_ms": pct(self.agent_ms), "agent_cpu_ms": pct(self.agent_cpu_ms)}
+                "lateness_ms": percentile_summary(self.lateness_ms), "agent_ms": percentile_summary(self.agent_ms),
+                "agent_cpu_ms": percentile_summary(self.agent_cpu_ms)}
 
 
 def _sync_all(journals: list[JournalWriter]) -> None:
