@@ -43,10 +43,10 @@ from bnash.bayes_nash.types import TypeSpec
 from bnash.config import PlayerConfig, PlayerKind, RayConfig
 from bnash.evaluate.harness import PairingResult, evaluate_pairing
 from bnash.evaluate.parallel import ray_unit_runner
-from bnash.evaluate.report import format_table
 from bnash.players import Player
 from bnash.plots import belief_accuracy_png
 from bnash.runtime.ray_session import ray_session
+from bnash.tables import markdown_table
 
 LAYOUT = "cramped_room"
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -138,7 +138,7 @@ def paired_tables(results: dict[str, dict[str, Any]]) -> tuple[str, dict[str, li
     table = [{"partner": partner, "agent": r["agent"], "minus": r["reference"],
               "paired difference": f"{r['diff']:+.1f} ± {r['stderr']:.1f}", "ratio": f"{r['ratio']:.3f}",
               "p (one-sided, >)": f"{r['p']:.3g}"} for partner, rs in paired.items() for r in rs]
-    return format_table(table, ["partner", "agent", "minus", "paired difference", "ratio", "p (one-sided, >)"]), paired
+    return markdown_table(table, ["partner", "agent", "minus", "paired difference", "ratio", "p (one-sided, >)"]), paired
 
 
 def summary_line(results: dict[str, dict[str, Any]], paired: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
@@ -286,7 +286,7 @@ def results_table(results: dict[str, dict[str, Any]]) -> str:
                           "distinct robot sequences": f"{row['mean_distinct_robot_sequences']:.2f}"
                           if "mean_distinct_robot_sequences" in row else "",
                           "true type on top": f"{row['true_type_top_share']:.1%}" if "true_type_top_share" in row else ""})
-    return format_table(table, ["partner", "agent", "sparse return", "constant games", "distinct robot sequences",
+    return markdown_table(table, ["partner", "agent", "sparse return", "constant games", "distinct robot sequences",
                                 "true type on top"])
 
 

@@ -21,7 +21,7 @@ from bnash.data.anchors import MEASURES, GameReturns, anchor_summary, game_retur
 from bnash.data.trials import SPLITS, load_trials
 from bnash.env.layouts import HUMAN_DATA_NAMES, STUDY_LAYOUTS
 from bnash.evaluate.published import carroll_text
-from bnash.evaluate.report import format_table
+from bnash.tables import markdown_table
 
 RESULTS = Path(__file__).resolve().parent / "results"
 LABELS = {"full": "whole game", "first_400": "first 400 steps", "per_400": "per 400 steps"}
@@ -56,7 +56,7 @@ def main() -> None:
             rows.append(row)
     columns = ["layout", "2019 name", "split", "games", "steps per game", *LABELS.values(), "Carroll et al., first 400"]
     for layout in STUDY_LAYOUTS:
-        print(format_table([r for r in rows if r["layout"] == layout], columns), end="\n\n")
+        print(markdown_table([r for r in rows if r["layout"] == layout], columns), end="\n\n")
     shortest = min(int(str(s["steps_min"])) for splits in anchors.values() for s in splits.values())
     longest = max(int(str(s["steps_max"])) for splits in anchors.values() for s in splits.values())
     cramped = anchors["cramped_room"]["test"]["first_400"]
@@ -75,7 +75,7 @@ def main() -> None:
         where = "every layout" if len(faster) == len(anchors) else ", ".join(faster)
         note += f" On {where} the rate per 400 steps is above the first 400 steps: the pairs score faster later in a game."
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "human_anchors.md").write_text(f"{note}\n\n{format_table(rows, columns)}\n")
+    (RESULTS / "human_anchors.md").write_text(f"{note}\n\n{markdown_table(rows, columns)}\n")
     (RESULTS / "human_anchors.json").write_text(json.dumps({"note": note, "anchors": anchors}, indent=1))
 
     print(json.dumps({layout: {"first_400": round(_mean(splits["all"], "first_400"), 1),

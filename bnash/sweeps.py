@@ -40,6 +40,7 @@ from hydra.experimental.callback import Callback
 from omegaconf import OmegaConf
 
 from bnash import tracking
+from bnash.tables import markdown_table
 
 PARENT_ENV = "BNASH_SWEEP_PARENT_RUN_ID"
 JOB_KEY_TAG = "sweep_job_key"  # the readable key
@@ -398,13 +399,11 @@ def _markdown(rows: Sequence[Mapping[str, Any]], axes: Mapping[str, Sequence[Any
              f"![{RETURN_METRIC}]({FIGURE_FILE})", ""]
     diagnostics = [c for c in (rows[0] if rows else {}) if c.startswith(DIAGNOSTIC_PREFIX)]
     columns = [*axes, "status", "sparse return (mean ± SE)", "episodes", "job s", *diagnostics]
-    lines += ["| " + " | ".join(columns) + " |", "|" + " --- |" * len(columns)]
-    for row in rows:
-        result = "" if _blank(row["mean"]) else f"{row['mean']:.1f} ± {row['stderr']:.1f}"
-        cells = [*(str(row[a]) for a in axes), str(row["status"]), result, _number(row["episodes"], "{:.0f}"),
-                 _number(row["job_s"], "{:.0f}"), *(_number(row[d], "{:.3g}") for d in diagnostics)]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    cells = [{**{a: row[a] for a in axes}, "status": row["status"],
+              "sparse return (mean ± SE)": "" if _blank(row["mean"]) else f"{row['mean']:.1f} ± {row['stderr']:.1f}",
+              "episodes": _number(row["episodes"], "{:.0f}"), "job s": _number(row["job_s"], "{:.0f}"),
+              **{d: _number(row[d], "{:.3g}") for d in diagnostics}} for row in rows]
+    return "\n".join([*lines, markdown_table(cells, columns)]) + "\n"
 
 
 def _number(value: Any, fmt: str) -> str:

@@ -39,9 +39,9 @@ from bnash.env.layouts import load_layout
 from bnash.evaluate.harness import POSITIONS, MissingModelError, PairingResult, model_seed_for
 from bnash.evaluate.pairings import EvaluationConfigError, check_players
 from bnash.evaluate.parallel import ray_pairings, timed_pairing, use_ray
-from bnash.evaluate.report import format_table
 from bnash.players import Player, check_player, player_params, shipped_names
 from bnash.plots import crossplay_heatmap_png
+from bnash.tables import markdown_table
 
 OUTPUT_FILES = ("crossplay.png", "crossplay.md", "crossplay.csv", "crossplay.json")
 DEFAULT_OUTPUT_ROOT = Path("outputs/crossplay")  # output_dir=None: <this>/<layout>
@@ -199,7 +199,7 @@ def write_crossplay(cfg: CrossplayConfig, plan: CrossplayPlan, entries: dict[tup
     def matrix(cell: Callable[[dict[str, Any]], str]) -> str:
         table = [{"agent ↓ partner →": r, **{c: cell(entries[r, c]) if entries[r, c]["mean"] is not None else ""
                                             for c in cols}} for r in rows]
-        return format_table(table, ["agent ↓ partner →", *cols])
+        return markdown_table(table, ["agent ↓ partner →", *cols])
 
     both = matrix(lambda e: f"{e['mean']:.1f} ± {e['stderr']:.1f}")
     by_seat = matrix(lambda e: " / ".join(f"{e['by_position'][p]:.0f}" for p in POSITIONS))

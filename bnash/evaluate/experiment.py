@@ -23,9 +23,10 @@ from bnash.evaluate.claims import PAPER_CLAIMS, claim_tests, relative_gains
 from bnash.evaluate.harness import PairingResult, model_seed_for
 from bnash.evaluate.pairings import EvaluationConfigError, check_players, run_pairing
 from bnash.evaluate.published import carroll_text
-from bnash.evaluate.report import format_table, log_pairing, write_pairing_artifacts
+from bnash.evaluate.report import log_pairing, write_pairing_artifacts
 from bnash.players import Player, is_bayes_nash, player_params
 from bnash.plots import results_bar_chart
+from bnash.tables import markdown_table
 
 #: (experiment, agent) -> its pairing in Carroll et al.'s tables (bnash.evaluate.published), by layout.
 CARROLL_PAIRINGS = {
@@ -159,7 +160,7 @@ def write_report(cfg: ExperimentConfig, layout: str, results: Results, rows: lis
     seeds_used = sorted({m for exp in results.values() for cond in exp.values() for e in cond.values()
                          for m in e["model_seeds"]})
     claims = "\n".join(f"- {k}: {v}" for k, v in PAPER_CLAIMS.items() if v)
-    table = f"{table_note(cfg, seeds_used)}\n\n{format_table(rows, TABLE_COLUMNS)}"
+    table = f"{table_note(cfg, seeds_used)}\n\n{markdown_table(rows, TABLE_COLUMNS)}"
     (out_dir / "results_table.md").write_text(f"{table}\n\nPaper's claims:\n{claims}\n")
     (out_dir / "results.json").write_text(json.dumps(results, indent=2))
     # What the README's wall-clock and setting figures rest on.

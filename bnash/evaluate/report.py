@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -72,10 +71,3 @@ def log_pairing(run_id: str, result: PairingResult, files: list[Path], extra: di
     tracking.log_metrics(run_id, pairing_metrics(result) | (extra or {}), step=0)
     for f in files:
         tracking.log_artifact(run_id, f)
-
-
-def format_table(rows: list[dict[str, Any]], columns: list[str]) -> str:
-    """A Markdown table of ``rows`` (dicts) in ``columns`` order."""
-    lines = ["| " + " | ".join(columns) + " |", "| " + " | ".join("---" for _ in columns) + " |"]
-    lines += ["| " + " | ".join(str(r.get(c, "")) for c in columns) + " |" for r in rows]
-    return "\n".join(lines)
