@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from bnash.bayes_nash.agent import BayesNashSettings
-from bnash.bayes_nash.types import TypeSpec
+from bnash.bayes_nash.type_set import TypeSpec
 from bnash.config import PlayerConfig, PlayerKind, RayConfig
 from bnash.evaluate.harness import PairingResult, evaluate_pairing
 from bnash.evaluate.parallel import ray_unit_runner

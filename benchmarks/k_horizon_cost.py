@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from bnash.bayes_nash.agent import BayesNashAgent, BayesNashSettings, Planning
-from bnash.bayes_nash.types import WITHOUT_HUMAN_DATA, PartnerType, load_types
+from bnash.bayes_nash.type_set import WITHOUT_HUMAN_DATA, PartnerType, load_types
 from bnash.env.dynamics import step
 from bnash.env.layouts import load_layout
 from bnash.env.state import start_state

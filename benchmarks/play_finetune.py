@@ -41,7 +41,7 @@ import aiohttp
 import numpy as np
 import torch
 
-from bnash.bayes_nash.types import TypeSpec
+from bnash.bayes_nash.type_set import TypeSpec
 from bnash.config import BCTrainConfig, PlayerConfig, PlayerKind, TrackingConfig
 from bnash.data.trials import human_seats, load_play_games, load_trials, save_trials
 from bnash.env.layouts import load_layout

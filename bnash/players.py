@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from bnash.bayes_nash.agent import BayesNashAgent
-from bnash.bayes_nash.types import TypeSpec, default_type_spec, load_types
+from bnash.bayes_nash.type_set import TypeSpec, default_type_spec, load_types
 from bnash.config import PlayerConfig, PlayerKind
 from bnash.env.constants import DEFAULT_HORIZON_STEPS
 from bnash.policies.base import Policy

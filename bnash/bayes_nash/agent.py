@@ -53,7 +53,7 @@ from bnash.bayes_nash.planner import (
     decide,
     decide_batch,
 )
-from bnash.bayes_nash.types import PartnerType
+from bnash.bayes_nash.type_set import PartnerType
 from bnash.env.state import BatchState
 from bnash.policies.base import Policy
 

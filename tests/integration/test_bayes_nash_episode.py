@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bnash.bayes_nash.agent import BayesNashAgent, BayesNashSettings
-from bnash.bayes_nash.types import WITHOUT_HUMAN_DATA, load_types
+from bnash.bayes_nash.type_set import WITHOUT_HUMAN_DATA, load_types
 from bnash.env.layouts import load_layout
 from bnash.episodes import play_episodes
 from bnash.policies.registry import resolve_policy

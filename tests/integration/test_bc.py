@@ -81,7 +81,7 @@ def test_a_history_policy_reads_its_own_last_action_and_cannot_be_a_type(tmp_pat
     assert policy.observations(state, 0)[:, 96:].argmax(axis=1).tolist() == [C.NORTH, C.INTERACT]
     policy.reset()
     assert (policy.observations(state, 0)[:, 96:].argmax(axis=1) == C.STAY).all()
-    from bnash.bayes_nash.types import TypeSpec, load_types
+    from bnash.bayes_nash.type_set import TypeSpec, load_types
 
     with pytest.raises(ValueError, match="history-free"):
         load_types([TypeSpec("t", "ppo_sp", str(path))], LAYOUT)

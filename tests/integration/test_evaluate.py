@@ -122,7 +122,7 @@ def test_the_readme_scripted_partner_acts_and_cannot_be_a_type(tmp_path: Path, c
     monkeypatch.syspath_prepend(examples)
     from lazy_cook import LazyCook
 
-    from bnash.bayes_nash.types import TypeSpec, load_types
+    from bnash.bayes_nash.type_set import TypeSpec, load_types
 
     summary = _run_evaluate(tmp_path, "agent.kind=policy", "agent.policy=h_proxy", "partner._target_=lazy_cook.LazyCook",
                             "partner.params={laziness:0.25}", capsys=capsys)

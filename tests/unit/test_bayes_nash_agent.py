@@ -15,7 +15,7 @@ from bnash.bayes_nash.planner import (
     sample_joint_sequences,
     systematic_types,
 )
-from bnash.bayes_nash.types import PartnerType, TypeSpec, default_type_spec, load_types
+from bnash.bayes_nash.type_set import PartnerType, TypeSpec, default_type_spec, load_types
 from bnash.env import constants as C
 from bnash.env.dynamics import step
 from bnash.env.layouts import load_layout

@@ -31,7 +31,7 @@ from bnash.bayes_nash.planner import (
     systematic_types,
     systematic_types_batch,
 )
-from bnash.bayes_nash.types import WITHOUT_HUMAN_DATA, PartnerType, load_types
+from bnash.bayes_nash.type_set import WITHOUT_HUMAN_DATA, PartnerType, load_types
 from bnash.env.dynamics import step
 from bnash.env.layouts import load_layout
 from bnash.env.scripted import noisy_greedy_actions

@@ -8,7 +8,7 @@ import pytest
 
 import bnash.bayes_nash.agent as agent_module
 from bnash.bayes_nash.agent import BayesNashAgent, BayesNashSettings
-from bnash.bayes_nash.types import PartnerType
+from bnash.bayes_nash.type_set import PartnerType
 from bnash.env import constants as C
 from bnash.env.dynamics import step
 from bnash.env.layouts import load_layout
