@@ -1,7 +1,7 @@
 """Improving a human model from a few interactions, end to end: games played through ``bnash play``,
 BC fine-tuned on them, and the fine-tuned BC measured against the 2019 BC.
 
-A scripted player stands in for a person: :class:`bnash.play.scripted.QuirkyCook`, bnash's greedy
+A scripted player stands in for a person: :class:`bnash.play.quirky_cook.QuirkyCook`, bnash's greedy
 cook that pauses two steps after every interact and presses a random key 10% of the time, so it
 plays unlike the 2019 humans.
 
@@ -47,7 +47,7 @@ from bnash.data.trials import human_seats, load_play_games, load_trials, save_tr
 from bnash.env.layouts import load_layout
 from bnash.episodes import mean_and_stderr, play_episodes
 from bnash.play.client import RemoteGame, play_remote, server_process
-from bnash.play.scripted import QuirkyCook
+from bnash.play.quirky_cook import QuirkyCook
 from bnash.players import build_player
 from bnash.policies.artifact import load_policy
 from bnash.policies.registry import resolve_policy, shipped_path

@@ -3,7 +3,7 @@ partners (k = 4, H = 10), and the tick jitter.
 
 One real server (``bnash play`` in its own process: the event loop, two agent workers and the
 recorder), and for each level of concurrency that many Python clients at once, each a scripted
-cook (:class:`bnash.play.scripted.QuirkyCook`) pressing keys through its own websocket, for one
+cook (:class:`bnash.play.quirky_cook.QuirkyCook`) pressing keys through its own websocket, for one
 game of ``--steps`` ticks. Per level:
 
 - **tick lateness**: how long after its scheduled time each tick's state went out (the server
@@ -37,7 +37,7 @@ import numpy as np
 
 from bnash.play.client import RemoteGame, play_remote, server_process
 from bnash.play.latency import percentile_summary
-from bnash.play.scripted import QuirkyCook
+from bnash.play.quirky_cook import QuirkyCook
 from bnash.runtime import procfs
 
 RESULTS = Path(__file__).resolve().parent / "results"

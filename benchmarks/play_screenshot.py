@@ -2,7 +2,7 @@
 
 Starts the real server (150 ms ticks, Bayes-Nash k = 4, H = 10 with types PPO_SP and
 PPO_noop^0.75), opens the page, and plays through the browser's own keyboard: the scripted cook
-(:class:`bnash.play.scripted.QuirkyCook`) picks each key from the state the page last received.
+(:class:`bnash.play.quirky_cook.QuirkyCook`) picks each key from the state the page last received.
 After ``--steps`` steps it saves the page with the kitchen, the belief bar and its trace to
 ``benchmarks/results/play_page.png``, then prints one JSON line.
 """
@@ -21,7 +21,7 @@ from bnash.env import constants as C
 from bnash.env.layouts import parse_grid
 from bnash.env.state import BatchState
 from bnash.play.client import server_process
-from bnash.play.scripted import QuirkyCook
+from bnash.play.quirky_cook import QuirkyCook
 
 RESULTS = Path(__file__).resolve().parent / "results"
 CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",

@@ -11,7 +11,7 @@ type's model needs. Evaluate it with:
 import numpy as np
 
 from bnash.env import constants as C
-from bnash.env.scripted import noisy_greedy_actions
+from bnash.env.greedy_cook import noisy_greedy_actions
 from bnash.policies.base import Policy
 
 

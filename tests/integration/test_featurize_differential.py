@@ -16,9 +16,9 @@ from bnash.data.trials import load_trials
 from bnash.env import constants as C
 from bnash.env.dynamics import step
 from bnash.env.featurize import NUM_FEATURES_2019, Featurizer2019
+from bnash.env.greedy_cook import noisy_greedy_actions
 from bnash.env.layouts import STUDY_LAYOUTS, LayoutError, load_layout, parse_grid
 from bnash.env.reference import reference_mdp, to_reference
-from bnash.env.scripted import noisy_greedy_actions
 from bnash.env.state import CELL, COUNTERS, DIR, HELD, BatchState, StateSpec, start_state
 
 planners = pytest.importorskip("overcooked.planning.planners")

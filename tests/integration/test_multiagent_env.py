@@ -12,9 +12,9 @@ from ray.rllib.env.env_context import EnvContext
 from bnash.env import constants as C
 from bnash.env.dynamics import InvalidActionError
 from bnash.env.encoding import Encoder
+from bnash.env.greedy_cook import noisy_greedy_actions
 from bnash.env.layouts import load_layout
 from bnash.env.observations import Observer
-from bnash.env.scripted import noisy_greedy_actions
 from bnash.env.state import state_from_dict
 from bnash.train.multiagent_env import (
     AGENT_IDS,

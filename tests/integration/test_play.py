@@ -25,8 +25,8 @@ from bnash.data.replay import replay
 from bnash.data.trials import cache_dir, load_play_games, load_trials, parse_trials
 from bnash.env import constants as C
 from bnash.play.client import RemoteGame, play_remote, server_process
+from bnash.play.quirky_cook import QuirkyCook
 from bnash.play.recording import CSV_NAME, journal_dir
-from bnash.play.scripted import QuirkyCook
 
 CHROMIUM, CHROMEDRIVER = Path("/usr/bin/chromium"), Path("/usr/bin/chromedriver")
 # Debian's Chromium as root, headless, with nothing that reaches out of this machine.

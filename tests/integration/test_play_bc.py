@@ -14,8 +14,8 @@ from bnash.config import BCTrainConfig
 from bnash.data.trials import load_trials, save_trials
 from bnash.env.layouts import load_layout
 from bnash.play.game import AgentSeat, LiveGame, play_locally
+from bnash.play.quirky_cook import QuirkyCook
 from bnash.play.recording import JournalWriter, finalize_journal, journal_dir
-from bnash.play.scripted import QuirkyCook
 from bnash.policies.artifact import load_policy
 from bnash.policies.base import StayPolicy
 from bnash.policies.registry import shipped_path

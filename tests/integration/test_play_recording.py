@@ -13,8 +13,8 @@ from bnash.data.replay import replay
 from bnash.data.trials import BOTH_SEATS, human_seats, load_play_games, load_trials, parse_action, parse_state
 from bnash.env import constants as C
 from bnash.env.dynamics import step
+from bnash.env.greedy_cook import noisy_greedy_actions
 from bnash.env.layouts import STUDY_LAYOUTS, load_layout
-from bnash.env.scripted import noisy_greedy_actions
 from bnash.env.state import TIMESTEP, start_state
 from bnash.play.game import AgentSeat, LiveGame
 from bnash.play.recording import (

@@ -15,9 +15,9 @@ import pytest
 from bnash.env import constants as C
 from bnash.env.dynamics import step
 from bnash.env.encoding import REFERENCE_CHANNELS, Encoder
+from bnash.env.greedy_cook import noisy_greedy_actions
 from bnash.env.layouts import STUDY_LAYOUTS, load_layout
 from bnash.env.reference import from_reference, reference_actions, reference_lossless, reference_mdp, to_reference
-from bnash.env.scripted import noisy_greedy_actions
 from bnash.env.state import start_state
 
 STEPS_PER_LAYOUT = 10_000

@@ -18,8 +18,8 @@ from bnash.bayes_nash.planner import (
 from bnash.bayes_nash.type_set import PartnerType, TypeSpec, default_type_spec, load_types
 from bnash.env import constants as C
 from bnash.env.dynamics import step
+from bnash.env.greedy_cook import noisy_greedy_actions
 from bnash.env.layouts import load_layout
-from bnash.env.scripted import noisy_greedy_actions
 from bnash.env.state import start_state
 from bnash.episodes import play_episodes
 from bnash.policies.base import NoopPartner, Policy, StayPolicy, UniformRandomPolicy
@@ -29,7 +29,7 @@ LAYOUT = load_layout("cramped_room")
 
 
 class GreedyCook(Policy):
-    """The scripted cook of bnash.env.scripted as a policy (a competent, cheap partner)."""
+    """The scripted cook of bnash.env.greedy_cook as a policy (a competent, cheap partner)."""
 
     name = "greedy"
 

@@ -33,8 +33,8 @@ from bnash.bayes_nash.planner import (
 )
 from bnash.bayes_nash.type_set import WITHOUT_HUMAN_DATA, PartnerType, load_types
 from bnash.env.dynamics import step
+from bnash.env.greedy_cook import noisy_greedy_actions
 from bnash.env.layouts import load_layout
-from bnash.env.scripted import noisy_greedy_actions
 from bnash.env.state import BatchState, start_state
 from bnash.episodes import play_episodes
 from bnash.policies.base import Policy, StayPolicy

@@ -11,8 +11,8 @@ from bnash.bayes_nash.agent import BayesNashAgent, BayesNashSettings
 from bnash.bayes_nash.type_set import PartnerType
 from bnash.env import constants as C
 from bnash.env.dynamics import step
+from bnash.env.greedy_cook import noisy_greedy_actions
 from bnash.env.layouts import load_layout
-from bnash.env.scripted import noisy_greedy_actions
 from bnash.env.state import TIMESTEP, BatchState, start_state
 from bnash.play.game import AgentSeat, plan_together
 from bnash.play.workers import _plan_waiting

@@ -1,6 +1,6 @@
 """A scripted stand-in for a person, for the benchmarks and tests of ``bnash play``.
 
-:class:`QuirkyCook` is bnash's greedy cook (:mod:`bnash.env.scripted`) with habits of its own, so
+:class:`QuirkyCook` is bnash's greedy cook (:mod:`bnash.env.greedy_cook`) with habits of its own, so
 that it plays unlike the 2019 humans (who take STAY about 72% of the time and rarely act in a fixed
 rhythm): after every interact it waits ``pause_steps`` steps, and with probability ``noise`` it
 presses a random key instead. A model cloned from the 2019 trials predicts it poorly; a model
@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from bnash.env import constants as C
-from bnash.env.scripted import greedy_action
+from bnash.env.greedy_cook import greedy_action
 from bnash.env.state import BatchState
 from bnash.policies.base import Policy
 
