@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from bnash.runtime import procfs
 from bnash.runtime.tracking_server import NO_TELEMETRY, PASSWORD_ENV, USERNAME_ENV, mask_uri
 
 # Before mlflow is imported: MLflow 3 sends usage telemetry from every client unless told not to.
@@ -173,21 +174,17 @@ def _boot_id() -> str:
 
 
 def _process_start(pid: int) -> str | None:
-    """The start time of process ``pid`` in clock ticks since boot; None if it is gone or a zombie."""
+    """The start time of process ``pid`` in clock ticks since boot; None if it is gone or a zombie;
+    "?" where there is no ``/proc`` (not Linux), if the pid exists at all."""
+    if Path("/proc/self/stat").exists():
+        return procfs.start_time(pid)
     try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except FileNotFoundError:
+        os.kill(pid, 0)
+    except ProcessLookupError:
         return None
-    except OSError:  # no /proc (not Linux): all we can tell is whether the pid exists
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            return None
-        except PermissionError:
-            pass
-        return "?"
-    fields = stat.rsplit(")", 1)[1].split()  # the command name may hold spaces and parentheses
-    return None if fields[0] in ("Z", "X") else fields[19]
+    except PermissionError:
+        pass
+    return "?"
 
 
 def owner_tags() -> dict[str, str]:

@@ -5,46 +5,25 @@ name, so other Ray sessions on the machine are left alone."""
 from __future__ import annotations
 
 import ipaddress
-import os
 import re
 import subprocess
 import time
 from pathlib import Path
 
-
-def _stat(pid: int) -> list[str] | None:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return None
+from bnash.runtime import procfs
 
 
 def descendants(root: int) -> dict[int, str]:
     """``{pid: start time}`` of every live process below ``root`` (the start time tells a process
     from a later one that reuses its pid)."""
-    children: dict[int, list[tuple[int, str]]] = {}
-    for entry in os.scandir("/proc"):
-        if entry.name.isdigit():
-            fields = _stat(int(entry.name))
-            if fields is not None and fields[0] not in ("Z", "X"):
-                children.setdefault(int(fields[1]), []).append((int(entry.name), fields[19]))
-    found: dict[int, str] = {}
-    todo = [root]
-    while todo:
-        for pid, started in children.get(todo.pop(), []):
-            found[pid] = started
-            todo.append(pid)
-    return found
+    table = procfs.live_processes()
+    below = procfs.descendants({root}, {pid: int(f[procfs.PPID]) for pid, f in table.items()})
+    return {pid: table[pid][procfs.START_TIME] for pid in below if pid in table}
 
 
 def alive(processes: dict[int, str]) -> list[int]:
     """The pids of ``processes`` that still run (zombies count as gone)."""
-    left = []
-    for pid, started in processes.items():
-        fields = _stat(pid)
-        if fields is not None and fields[0] not in ("Z", "X") and fields[19] == started:
-            left.append(pid)
-    return left
+    return [pid for pid, started in processes.items() if procfs.start_time(pid) == started]
 
 
 def seconds_until_gone(processes: dict[int, str], start: float, timeout_s: float) -> float:
@@ -83,8 +62,8 @@ def describe(pids: list[int]) -> str:
     """What the processes ``pids`` are, for an assertion message."""
     lines = []
     for pid in pids:
+        cmd = procfs.cmdline(pid)[:150]
         try:
-            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")[:150]
             marked = b"BNASH_RAY_OWNER=" in Path(f"/proc/{pid}/environ").read_bytes()
         except OSError:
             continue
