@@ -494,7 +494,12 @@ def child_runs(experiment: str, parent_run_id: str, root: str | Path = DEFAULT_R
 
 
 def _retry(call: Any, attempts: int = 8) -> Any:
-    """Retry a tracking call: parallel jobs share one SQLite file and may find it locked."""
+    """Retry a tracking call: parallel jobs share one SQLite file and may find it locked.
+
+    A loop, not a retry library: it backs off on one error (SQLite's "database is locked"), which
+    nothing in the pinned install offers (tenacity is not among its packages; urllib3's Retry and
+    MLflow's own retries are for HTTP, and a tracking server's calls go through those already).
+    """
     for attempt in range(attempts):
         try:
             return call()
