@@ -348,6 +348,10 @@ def open_run(
             for key, value in all_tags.items():
                 client.set_tag(resume_run_id, key, value)
             client.update_run(resume_run_id, status="RUNNING")
+        if params and params_with_metrics:
+            # The attempt before may have died before its first metrics, its params unsent; the same
+            # values again are a no-op for MLflow where it did send them.
+            _pending_params[resume_run_id] = _param_entities(params)
         return resume_run_id
     # MLflow's runs table holds 250 characters of a name: SQLite lets more through, PostgreSQL refuses them.
     info = client.create_run(exp, run_name=run_name[:_MAX_RUN_NAME_CHARS], tags=all_tags).info

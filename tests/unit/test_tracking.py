@@ -57,6 +57,19 @@ def test_params_with_metrics_ride_in_the_first_metrics_batch_or_go_as_the_run_en
     assert tracking.get_run(failed_id).info.status == "FAILED"
 
 
+def test_a_resumed_run_sends_the_params_its_dead_attempt_held_back(tmp_path: Path) -> None:
+    root = tmp_path / "mlruns"
+    params = {"config": {"k": 4, "seeds": [0, 1]}}
+    first = tracking.open_run("t", "job", params=params, root=root, params_with_metrics=True)
+    tracking._pending_params.clear()  # the first attempt's process died here: its params went with it
+    assert tracking.get_run(first).data.params == {}
+    with tracking.run("t", "job", params=params, root=root, resume_run_id=first, params_with_metrics=True) as again:
+        tracking.log_metrics(again, {"eval/x": 1.0}, step=0)
+    run = tracking.get_run(first)
+    assert again == first and run.info.status == "FINISHED"
+    assert run.data.params == {"config.k": "4", "config.seeds": "[0, 1]"} and run.data.metrics == {"eval/x": 1.0}
+
+
 def test_flatten_names_nested_params() -> None:
     assert tracking.flatten({"agent": {"bayes_nash": {"k": 4}}, "seeds": [0, 1]}) == {
         "agent.bayes_nash.k": "4",
