@@ -193,6 +193,11 @@ def test_sweep_survives_a_lost_node(setup: Setup, tmp_path: Path) -> None:
     assert "was lost" in output, output[-3000:]
     attempts = [_tag(r, "bnash.attempt", "1") for r in children]
     assert "2" in attempts, (attempts, output[-3000:])
+    # Each with its config, the re-run one too: its first attempt died holding its params back for
+    # the metrics it never logged (params_with_metrics).
+    for r in children:
+        params = {p["key"] for p in r["data"].get("params", [])}
+        assert {"config.seeds", "agent", "partner"} <= params, (_tag(r, "bnash.attempt"), sorted(params)[:10])
 
 
 def _tag(run: dict, key: str, default: str | None = None) -> str | None:
