@@ -164,6 +164,9 @@ class MlflowSweepCallback(Callback):
               file=sys.stderr)
 
 
+KIND_SETTINGS = ("kind", "_target_")  # a player's settings that decide which of its others it reads
+
+
 def ignored_axes(config: Any, jobs: Sequence[SweepJob]) -> str:
     """Why the sweep varies a player setting that its player never reads (``partner.policy`` beside a
     ``partner._target_``, say): each value would run the same job again. "" if it varies none."""
@@ -177,10 +180,12 @@ def ignored_axes(config: Any, jobs: Sequence[SweepJob]) -> str:
         player = OmegaConf.to_object(node)
         assert isinstance(player, PlayerConfig)
         used = used_settings(player)
-        for axis in sweep_axes(jobs):
-            owner, _, rest = axis.lstrip("+~").partition(".")
-            setting = rest.split(".")[0]
-            if owner == seat and rest and setting not in used:
+        axes = [(axis, *axis.lstrip("+~").partition(".")[::2]) for axis in sweep_axes(jobs)]
+        settings = [(axis, rest.split(".")[0]) for axis, owner, rest in axes if owner == seat and rest]
+        if any(setting in KIND_SETTINGS for _, setting in settings):
+            continue  # what builds the player varies with the job: each job reads its own settings
+        for axis, setting in settings:
+            if setting not in used:
                 built_by = f"{seat}._target_={player._target_}" if player._target_ else f"{seat}.kind={player.kind}"
                 return (f"the sweep varies {axis}, which a player built by {built_by} never reads: its values would"
                         f" run the same job; leave {axis} out of the sweep")

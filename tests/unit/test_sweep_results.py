@@ -142,3 +142,14 @@ def test_a_swept_setting_its_player_never_reads_is_named(overrides: list[str], i
     jobs = sweeps.sweep_jobs({str(k): str(v) for k, v in cfg.hydra.sweeper.params.items()}, ["+sweep=k_horizon"])
     found = sweeps.ignored_axes(cfg, jobs)
     assert (ignored in found) if ignored else found == ""
+
+
+def test_a_sweep_of_what_builds_the_player_is_not_refused() -> None:
+    """Sweeping partner._target_ itself changes what builds each job's partner: nothing is ignored."""
+    register_configs()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("evaluate", overrides=["+sweep=smoke"], return_hydra_config=True)
+    overrides = ["+sweep=smoke", "partner._target_=user_partner.AlwaysInteract,user_partner.Exploding"]
+    jobs = sweeps.sweep_jobs({str(k): str(v) for k, v in cfg.hydra.sweeper.params.items()}, overrides)
+    assert {job.values["partner._target_"] for job in jobs} == {"user_partner.AlwaysInteract", "user_partner.Exploding"}
+    assert sweeps.ignored_axes(cfg, jobs) == ""
