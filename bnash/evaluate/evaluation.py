@@ -54,11 +54,12 @@ def evaluate_command(cfg: EvaluateConfig, log: Any = print, job_key: str | None 
     if earlier is not None:
         tags[sweeps.ATTEMPT_TAG] = str(int(earlier.tags.get(sweeps.ATTEMPT_TAG, "1")) + 1)
     start = time.time()
-    # The params ride with the metrics: a sweep's evaluation jobs are short, and a round trip fewer
-    # to a tracking server is a tenth of such a job's overhead.
+    # A sweep's job on a tracking server sends its params with its metrics: four round trips, not
+    # five, a tenth of its overhead. Elsewhere a run shows its params from its start.
+    batched_params = job_key is not None and tracking.is_server(cfg.tracking.root)
     with tracking.run(cfg.tracking.experiment, run_name, params=params, root=cfg.tracking.root, tags=tags,
                       parent_run_id=parent_run_id, resume_run_id=earlier.run_id if earlier else None,
-                      params_with_metrics=True) as run_id:
+                      params_with_metrics=batched_params) as run_id:
         episodes_started = time.perf_counter()
         result = run_pairing(agent, partner, layout, cfg.seeds, cfg.episodes_per_seed, cfg.env.horizon_steps, cfg.parallel,
                              cfg.gif)
