@@ -94,11 +94,8 @@ class MlflowSweepCallback(Callback):
             tracking.check_root(self.root)
         except tracking.TrackingError as err:
             sys.exit(f"bnash sweep: {err}")
-        held = results_held(self.results_dir) if self.results_dir and not self.overwrite else []
-        if held:
-            sys.exit(f"bnash sweep: results_dir {self.results_dir} already holds a sweep's results ({', '.join(held)}):"
-                     " hydra.callbacks.mlflow_sweep.overwrite=true replaces them, or give another"
-                     " hydra.callbacks.mlflow_sweep.results_dir")
+        if refusal := self.results_refusal():
+            sys.exit(f"bnash sweep: {refusal}")
         launcher = OmegaConf.select(config, "hydra.launcher")
         if launcher is not None and str(launcher.get("_target_", "")).endswith(".BnashRayLauncher"):
             from hydra.utils import instantiate
@@ -128,6 +125,14 @@ class MlflowSweepCallback(Callback):
         # Hydra skips on_multirun_end when a job failed (it re-raises that failure): the parent
         # run is then closed as FAILED when the process exits, after the results are written.
         atexit.register(self._close, "FAILED")
+
+    def results_refusal(self) -> str:
+        """Why this sweep may not write its results: its ``results_dir`` holds an earlier sweep's and
+        ``overwrite`` is off; "" if it may."""
+        held = results_held(self.results_dir) if self.results_dir and not self.overwrite else []
+        return (f"results_dir {self.results_dir} already holds a sweep's results ({', '.join(held)}):"
+                " hydra.callbacks.mlflow_sweep.overwrite=true replaces them, or give another"
+                " hydra.callbacks.mlflow_sweep.results_dir") if held else ""
 
     def on_multirun_end(self, config: Any, **kwargs: Any) -> None:
         atexit.unregister(self._close)

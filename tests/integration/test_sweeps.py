@@ -249,6 +249,4 @@ def test_a_sweep_does_not_replace_the_results_a_folder_holds(tmp_path: Path) -> 
                     " hydra.callbacks.mlflow_sweep.results_dir"), last
     assert (held / "results.json").read_text() == '{"sweep": "shipped"}'
     assert not (root / "mlflow.db").exists()  # refused before the parent run, or any job, opened
-    out = _sweep(tmp_path, f"tracking.root={root}", "agent.policy=random", f"hydra.callbacks.mlflow_sweep.results_dir={held}",
-                 "hydra.callbacks.mlflow_sweep.overwrite=true")
-    assert _results(held)["jobs"] == 1
+    # With overwrite=true the same folder is taken (tests/unit/test_sweep_results.py: results_refusal).

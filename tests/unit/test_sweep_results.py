@@ -153,3 +153,15 @@ def test_a_sweep_of_what_builds_the_player_is_not_refused() -> None:
     jobs = sweeps.sweep_jobs({str(k): str(v) for k, v in cfg.hydra.sweeper.params.items()}, overrides)
     assert {job.values["partner._target_"] for job in jobs} == {"user_partner.AlwaysInteract", "user_partner.Exploding"}
     assert sweeps.ignored_axes(cfg, jobs) == ""
+
+
+def test_a_results_dir_that_holds_results_is_refused_unless_overwrite(tmp_path: Path) -> None:
+    held = tmp_path / "results"
+    held.mkdir()
+    assert sweeps.MlflowSweepCallback(results_dir=str(held)).results_refusal() == ""  # an empty folder is fine
+    (held / "results.json").write_text("{}")
+    (held / "sparse_return.png").write_bytes(b"")
+    refusal = sweeps.MlflowSweepCallback(results_dir=str(held)).results_refusal()
+    assert refusal.startswith(f"results_dir {held} already holds a sweep's results (results.json, sparse_return.png)")
+    assert sweeps.MlflowSweepCallback(results_dir=str(held), overwrite=True).results_refusal() == ""
+    assert sweeps.MlflowSweepCallback().results_refusal() == ""  # the default: a folder of the sweep's own
