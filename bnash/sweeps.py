@@ -178,6 +178,7 @@ def ignored_axes(config: Any, jobs: Sequence[SweepJob]) -> str:
     from bnash.config import PlayerConfig
     from bnash.players import used_settings
 
+    axes = [(axis, *axis.lstrip("+~").partition(".")[::2]) for axis in sweep_axes(jobs)]
     for seat in ("agent", "partner"):
         node = OmegaConf.select(config, seat)
         if node is None or OmegaConf.get_type(node) is not PlayerConfig:
@@ -185,7 +186,6 @@ def ignored_axes(config: Any, jobs: Sequence[SweepJob]) -> str:
         player = OmegaConf.to_object(node)
         assert isinstance(player, PlayerConfig)
         used = used_settings(player)
-        axes = [(axis, *axis.lstrip("+~").partition(".")[::2]) for axis in sweep_axes(jobs)]
         settings = [(axis, rest.split(".")[0]) for axis, owner, rest in axes if owner == seat and rest]
         if any(setting in KIND_SETTINGS for _, setting in settings):
             continue  # what builds the player varies with the job: each job reads its own settings

@@ -191,7 +191,6 @@ def cache_dir(data_dir: str | Path) -> Path:
     return Path(data_dir) / "human_trials" / f"v{CACHE_VERSION}"
 
 
-
 def save_trials(data_dir: str | Path, trials: list[Trials], source: dict[str, Any]) -> Path:
     """Write the cache for ``trials`` and merge them into the manifest; returns the manifest path.
 

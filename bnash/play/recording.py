@@ -307,10 +307,6 @@ def _existing_play(data_dir: Path, layout: Layout) -> Trials | None:
     return None if entry is None else load_trials(data_dir, layout.name, PLAY_SPLIT)
 
 
-def _write_json_whole(path: Path, payload: Any) -> None:
-    write_text_whole(path, json.dumps(payload, indent=1, sort_keys=True))
-
-
 @dataclass(frozen=True)
 class FinalizedGame:
     """Where a finalized game went: its id in the layout's play split, and its metadata entry."""
@@ -369,7 +365,8 @@ def _add_game(data_dir: Path, layout: Layout, journal: Journal, ended: str) -> F
     new = journal_trials(layout, journal, game)
     merged = new if existing is None else _concat(existing, new)
     # The metadata first: a crash before the data leaves an entry that the next game replaces.
-    _write_json_whole(play_games_path(data_dir, layout.name), {"layout": layout.name, "games": [*games, meta]})
+    write_text_whole(play_games_path(data_dir, layout.name),
+                     json.dumps({"layout": layout.name, "games": [*games, meta]}, indent=1, sort_keys=True))
     source = {"kind": "bnash play", "games_file": f"{layout.name}/play_games.json"}
     save_trials(data_dir, [merged], source)
     csv_path = cache_dir(data_dir) / layout.name / CSV_NAME

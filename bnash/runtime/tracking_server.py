@@ -49,8 +49,8 @@ _MIN_PASSWORD_CHARS = 12  # MLflow's basic auth refuses a shorter admin password
 # MLflow serves on uvicorn by default, its Flask app behind an ASGI-to-WSGI bridge. Under gunicorn's
 # threaded workers the same Flask app answered 3-6 ms sooner per call here (create a run 12 ms, not
 # 17; log 10 metrics 11, not 16; five calls 67, not 92: benchmarks/results/tracking_latency.md),
-# and a sweep job makes four to five calls. What gunicorn does not serve is MLflow's FastAPI-only routes (GenAI tracing ingest and
-# job execution), which bnash does not use.
+# and a sweep job makes four to five calls. What gunicorn does not serve is MLflow's FastAPI-only
+# routes (GenAI tracing ingest and job execution), which bnash does not use.
 _GUNICORN_THREADS = 4
 # gunicorn restarts a worker that has not checked in for this long: its 30 s default is tight for a
 # server sharing 2 cores with training.
