@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from bnash.env.layouts import STUDY_LAYOUTS
+from bnash.tables import markdown_table
 
 RESULTS = Path("benchmarks/results")
 PARTNERS = ("H_proxy", "PPO_SP")
@@ -33,15 +34,15 @@ def main() -> None:
              " (`crossplay_<layout>.json`): mean ± SE across episode seeds, both seats.", ""]
     line: dict[str, float] = {}
     for partner in PARTNERS:
-        lines += [f"## With {partner}", "", "| agent | " + " | ".join(found) + " |", "| --- |" + " --- |" * len(found)]
+        rows = []
         for agent in agents:
-            cells = []
+            row = {"agent": agent}
             for layout, data in found.items():
                 cell = next(c for c in data["cells"] if c["agent"] == agent and c["partner"] == partner)
-                cells.append(f"{cell['mean']:.1f} ± {cell['stderr']:.1f}")
+                row[layout] = f"{cell['mean']:.1f} ± {cell['stderr']:.1f}"
                 line[f"{layout}/{agent}/{partner}"] = round(cell["mean"], 1)
-            lines.append(f"| {agent} | " + " | ".join(cells) + " |")
-        lines.append("")
+            rows.append(row)
+        lines += [f"## With {partner}", "", markdown_table(rows, ["agent", *found]), ""]
     lines += ["Per layout: " + "; ".join(f"{layout}: {len(d['agents'])} agents, {d['episodes_per_seed']} episodes a seed"
                                           f" and cell, {d['wall_clock_s'] / 60:.1f} min" for layout, d in found.items()),
               ""]

@@ -1,5 +1,6 @@
-"""Markdown tables: the one writer behind every table bnash prints or saves (results, cross-play,
-sweeps, the benchmarks' reports). Standard library only."""
+"""Markdown tables: the writer behind the tables bnash prints or saves (results, cross-play, sweeps)
+and some benchmarks' reports; several benchmark scripts still write theirs by hand. Standard library
+only."""
 
 from __future__ import annotations
 
