@@ -14,8 +14,7 @@ human_seat: 0               # 0: you are blue (player 0); 1: green
 agent:                      # any agent bnash knows: kind=policy policy=ppo_bc, or _target_=my_pkg.MyAgent
   kind: bayes_nash
   types: [ppo_sp, ppo_noop0.75]
-  bayes_nash:
-    planning: batched       # a worker plans its waiting games in one call (no published numbers to keep)
+  bayes_nash: {}            # batched planning (the default): a worker plans its waiting games in one call
 host: 127.0.0.1             # this machine only
 port: 8765                  # 0: any free port
 data_dir: ${oc.env:BNASH_DATA_DIR,data}

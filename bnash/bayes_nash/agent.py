@@ -9,9 +9,10 @@ Each step, for each game of the batch:
   (``leaf_value="critic"``) and clipped at the episode's end, a Pareto-optimal pure equilibrium,
   the robot's first action. It replans every ``replan_every`` steps and plays its plan open-loop
   in between. Every game that needs a plan at a step is planned in one
-  :func:`bnash.bayes_nash.planner.decide_batch` call, each from its own random stream
-  (``planning="batched"``); ``planning="per_game"`` is the first waves' loop of
-  :func:`bnash.bayes_nash.planner.decide` calls on the caller's generator.
+  :func:`bnash.bayes_nash.planner.decide_batch` call, each from its own random stream, and every
+  (type, role) policy of a rollout step in one stacked pass (``planning="batched"``, the default);
+  ``planning="per_game"`` is the first waves' loop of :func:`bnash.bayes_nash.planner.decide`
+  calls on the caller's generator, kept to measure against and to reproduce their numbers.
 
 The beliefs of all games are filtered together (:class:`bnash.bayes_nash.hmm.BatchBeliefTracker`).
 
@@ -52,6 +53,7 @@ from bnash.bayes_nash.planner import (
     TypeSelection,
     decide,
     decide_batch,
+    stack_pairs,
 )
 from bnash.bayes_nash.type_set import PartnerType
 from bnash.env.state import BatchState
@@ -97,9 +99,9 @@ class BayesNashSettings:
     type_selection: TypeSelection = TypeSelection.argmax  # argmax: the most likely type (the paper); expected: the belief
     ablation: Ablation = Ablation.none  # none, k1 (no game), best_response (no equilibria), oracle (belief = true_type)
     true_type: str | None = None  # the partner's real type, if it is one: for oracle and the belief's accuracy
-    # batched: one call for the batch, per-game streams; per_game: the first waves' loop. per_game stays the
-    # default until the published tables are rerun with batched (its draws differ; README, "The random streams").
-    planning: Planning = Planning.per_game
+    # batched: one call for the batch, each game on its own stream; per_game: the first waves' loop, kept to
+    # measure against and to reproduce the numbers published before the batched planner (its draws differ).
+    planning: Planning = Planning.batched
 
     def check(self) -> None:
         """Raise ValueError naming any value outside its range."""
@@ -213,6 +215,7 @@ class BayesNashAgent(Policy):
             solver="best_response" if settings.ablation == "best_response" else "nash",
         )
         self._pairs = [(t.robot, t.human) for t in self.types]
+        self._stack = stack_pairs(self._pairs)  # batched planning: every (type, role) in one pass
         self._true = names.index(settings.true_type) if settings.true_type in names else None
         self.hmm = TypeHMM(prior=tuple(prior), stay_prob=settings.stay_prob, floor=settings.floor)
         self.layout_name = layout_name
@@ -346,7 +349,11 @@ class BayesNashAgent(Policy):
         ``state``, in one vectorised filter step."""
         self._records(state.num_games)
         human_seat = 1 - seat
-        probs = np.stack([t.human.action_probs(state, human_seat) for t in self.types], axis=1)  # (B, T, 6)
+        if self.settings.planning == Planning.per_game:  # the first waves' numbers, bit for bit
+            probs = np.stack([t.human.action_probs(state, human_seat) for t in self.types], axis=1)  # (B, T, 6)
+        else:  # every type's human model in one pass
+            probs = np.stack(self._stack.action_probs([(2 * theta + 1, state, human_seat)
+                                                       for theta in range(len(self.types))]), axis=1)
         self._tracker().update(probs, np.asarray(joint_actions)[:, human_seat].astype(np.int64))
 
     def diagnostics(self, game: int = 0) -> dict[str, Any]:
@@ -415,7 +422,8 @@ def act_together(agents: Sequence[BayesNashAgent], states: Sequence[BatchState],
         streams = [agents[a]._games[b].stream for a, need in members for b in need]
         steps_left = first.horizon_steps - batch.timestep.astype(np.int64)
         decisions = decide_batch(batch, int(seats[members[0][0]]), first._pairs, beliefs, first.plan_settings,
-                                 [s for s in streams if s is not None], steps_left, first.settings.type_selection)
+                                 [s for s in streams if s is not None], steps_left, first.settings.type_selection,
+                                 first._stack)
         seconds_each = (time.perf_counter() - start) / len(decisions)
         done = 0
         for a, need in members:

@@ -40,7 +40,8 @@ import numpy as np
 from bnash.bayes_nash.game import mixed_nash_equilibria, select_equilibrium
 from bnash.env.dynamics import rollout, step
 from bnash.env.state import BatchState
-from bnash.policies.base import Policy, actions_from_uniforms, sample_actions
+from bnash.policies.base import Policy, sample_actions
+from bnash.policies.stacked import StackedPolicies
 
 
 class Equilibrium(StrEnum):
@@ -278,17 +279,24 @@ def systematic_types_batch(weights: np.ndarray, k: int, offsets: np.ndarray) -> 
     return np.minimum(index, weights.shape[1] - 1).astype(np.int64)
 
 
+def stack_pairs(pairs: Sequence[tuple[Policy, Policy]]) -> StackedPolicies:
+    """The types' policies in one :class:`~bnash.policies.stacked.StackedPolicies`: type θ's robot
+    is index ``2θ``, its human ``2θ + 1``."""
+    return StackedPolicies([policy for pair in pairs for policy in pair], critics=range(0, 2 * len(pairs), 2))
+
+
 def sample_joint_sequences_batch(
     state: BatchState, robot_seat: int, pairs: Sequence[tuple[Policy, Policy]], sequence_types: np.ndarray,
-    uniforms: np.ndarray,
+    uniforms: np.ndarray, stack: StackedPolicies | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`sample_joint_sequences` from each of the n games of ``state`` at once: at each step
-    one forward pass per (type, role) over every game's rollouts of that type.
+    one forward pass for every (type, role) over every game's rollouts of that type.
 
     Args:
         sequence_types: ``(n, k)`` the type of each game's k rollouts.
         uniforms: ``(n, H, 2, k)`` game b's uniform for rollout m at step t, robot (0) and human (1):
             the inverse-CDF draws (:func:`bnash.policies.base.actions_from_uniforms`).
+        stack: ``pairs``' policies stacked (:func:`stack_pairs`); built here if not given.
 
     Returns:
         Robot and human sequences, ``(n, k, H)`` each.
@@ -306,12 +314,14 @@ def sample_joint_sequences_batch(
     everyone = slice(None)  # one type for every rollout: no gather and scatter
     groups = [(int(thetas[0]), everyone)] if len(thetas) == 1 else [
         (int(theta), np.flatnonzero(flat_types == theta)) for theta in thetas]
+    stack = stack_pairs(pairs) if stack is None else stack
     for t in range(horizon):
-        for theta, rows in groups:
-            robot, human = pairs[theta]
-            sub = games if rows is everyone else games.select(rows)
-            robot_seq[rows, t] = actions_from_uniforms(robot.action_probs(sub, robot_seat), u[t, 0, rows])
-            human_seq[rows, t] = actions_from_uniforms(human.action_probs(sub, human_seat), u[t, 1, rows])
+        subs = [(rows, games if rows is everyone else games.select(rows)) for _, rows in groups]
+        requests = [(2 * theta + role, sub, seat) for (theta, _), (_, sub) in zip(groups, subs, strict=True)
+                    for role, seat in ((0, robot_seat), (1, human_seat))]
+        actions = stack.draw(requests, [u[t, role, rows] for rows, _ in subs for role in (0, 1)])
+        for g, (rows, _) in enumerate(subs):
+            robot_seq[rows, t], human_seq[rows, t] = actions[2 * g], actions[2 * g + 1]
         joint[:, robot_seat], joint[:, human_seat] = robot_seq[:, t], human_seq[:, t]
         games = step(games, joint).state
     return robot_seq.reshape(n, k, horizon), human_seq.reshape(n, k, horizon)
@@ -333,23 +343,29 @@ def payoff_matrices_batch(
     return robot_payoff, human_payoff, out.state
 
 
-def leaf_values_batch(end_states: BatchState, robot_seat: int, critics: Sequence[Policy], weights: np.ndarray) -> np.ndarray:
+def leaf_values_batch(end_states: BatchState, robot_seat: int, critics: Sequence[Policy], weights: np.ndarray,
+                      stack: StackedPolicies | None = None) -> np.ndarray:
     """:func:`leaf_values` for n games: ``(n * m,)``, the ``m = end_states.num_games / n`` end
-    states of game b weighted by its row ``weights[b]`` ``(n, T)``; one critic pass per type over
-    every game that weighs it."""
+    states of game b weighted by its row ``weights[b]`` ``(n, T)``; one critic pass for every type
+    over every game that weighs it (``stack``: the types' policies of :func:`stack_pairs`, type θ's
+    critic its robot at index 2θ; built from ``critics`` if not given)."""
     n = weights.shape[0]
     per_game = end_states.num_games // n
-    values = np.zeros(end_states.num_games)
-    for theta, critic in enumerate(critics):
+    if stack is None:
+        stack = StackedPolicies([policy for critic in critics for policy in (critic, critic)], range(0, 2 * len(critics), 2))
+    requests, blocks = [], []
+    for theta in range(len(critics)):
         games = np.flatnonzero(weights[:, theta] > 0)
-        if games.size == 0:
-            continue
         if games.size == n:
-            values += np.repeat(weights[:, theta], per_game) * critic.value(end_states, robot_seat)  # type: ignore[attr-defined]
-            continue
-        rows = (games[:, None] * per_game + np.arange(per_game)).reshape(-1)
-        sub = end_states.select(rows)
-        values[rows] += np.repeat(weights[games, theta], per_game) * critic.value(sub, robot_seat)  # type: ignore[attr-defined]
+            requests.append((2 * theta, end_states, robot_seat))
+            blocks.append((slice(None), np.repeat(weights[:, theta], per_game)))
+        elif games.size:
+            rows = (games[:, None] * per_game + np.arange(per_game)).reshape(-1)
+            requests.append((2 * theta, end_states.select(rows), robot_seat))
+            blocks.append((rows, np.repeat(weights[games, theta], per_game)))
+    values = np.zeros(end_states.num_games)
+    for (rows, weight), value in zip(blocks, stack.values(requests), strict=True):
+        values[rows] += weight * value
     return values
 
 
@@ -399,6 +415,7 @@ def decide_batch(
     rngs: Sequence[np.random.Generator],
     steps_left: np.ndarray,
     type_selection: str = "argmax",
+    stack: StackedPolicies | None = None,
 ) -> list[Decision]:
     """:func:`decide` for every game of ``state`` in one call (see the module docstring).
 
@@ -412,6 +429,8 @@ def decide_batch(
         beliefs: ``(n, T)`` each game's belief over the types.
         rngs: n generators, game b's stream ``rngs[b]``.
         steps_left: ``(n,)`` steps until each game's episode ends.
+        stack: ``pairs``' policies stacked (:func:`stack_pairs`), so a rollout step is one forward
+            pass; built here if not given (a caller that plans often keeps one).
 
     Returns:
         n decisions, in the order of the games.
@@ -422,13 +441,14 @@ def decide_batch(
     if beliefs.shape != (n, len(pairs)) or steps.shape != (n,) or len(rngs) != n:
         raise ValueError(f"decide_batch: {n} games need beliefs ({n}, {len(pairs)}), {n} steps_left and {n} generators;"
                          f" got {beliefs.shape}, {steps.shape[0]} and {len(rngs)}")
+    stack = stack_pairs(pairs) if stack is None else stack
     horizons = np.maximum(1, np.minimum(settings.horizon, steps))
     out: list[Decision | None] = [None] * n
     for horizon in np.unique(horizons):
         games = np.flatnonzero(horizons == horizon)
         sub = state if games.size == n else state.select(games)
         decisions = _decide_same_horizon(sub, robot_seat, pairs, beliefs[games], settings, [rngs[int(g)] for g in games],
-                                         steps[games], int(horizon), type_selection)
+                                         steps[games], int(horizon), type_selection, stack)
         for g, decision in zip(games, decisions, strict=True):
             out[g] = decision
     return [d for d in out if d is not None]
@@ -437,6 +457,7 @@ def decide_batch(
 def _decide_same_horizon(
     state: BatchState, robot_seat: int, pairs: Sequence[tuple[Policy, Policy]], beliefs: np.ndarray,
     s: PlanSettings, rngs: Sequence[np.random.Generator], steps_left: np.ndarray, horizon: int, type_selection: str,
+    stack: StackedPolicies,
 ) -> list[Decision]:
     """:func:`decide_batch` for n games that all plan ``horizon`` steps."""
     n, k, num_types = state.num_games, s.k, len(pairs)
@@ -450,11 +471,11 @@ def _decide_same_horizon(
         weights = beliefs / beliefs.sum(axis=1, keepdims=True)
         sequence_types = systematic_types_batch(weights, k, offsets)
     uniforms = draws[:, _EXTRA_UNIFORMS:].reshape(n, horizon, 2, k)
-    robot_seq, human_seq = sample_joint_sequences_batch(state, robot_seat, pairs, sequence_types, uniforms)
+    robot_seq, human_seq = sample_joint_sequences_batch(state, robot_seat, pairs, sequence_types, uniforms, stack)
     A, B, end_states = payoff_matrices_batch(state, robot_seat, robot_seq, human_seq)
     leafy = steps_left > horizon
     if s.leaf_value == "critic" and leafy.any():
-        values = leaf_values_batch(end_states, robot_seat, [p[0] for p in pairs], weights * leafy[:, None])
+        values = leaf_values_batch(end_states, robot_seat, [p[0] for p in pairs], weights * leafy[:, None], stack)
         leaf = (s.leaf_scale * s.leaf_discount**horizon * values).reshape(A.shape)
         A, B = A + leaf, B + leaf
     stats = game_stats_batch(A, B, robot_seq)

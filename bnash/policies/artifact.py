@@ -63,6 +63,8 @@ class TorchPolicy(Policy):
         kind: what produced it (``ppo_sp``, ``bc``, ...).
         metadata: seed, steps, git commit, ...
         greedy: play the most likely action instead of sampling.
+        observer: makes the observations, from ``encoding`` (set on construction; the planner's
+            stacked passes encode a state once for several policies with it).
     """
 
     net: PolicyNet
@@ -75,7 +77,7 @@ class TorchPolicy(Policy):
     def __post_init__(self) -> None:
         self.layout_name = self.encoding.layout
         self.net.eval()
-        self._observer = Observer(load_layout(self.encoding.layout), self.encoding.observation, self.encoding.horizon_steps)
+        self.observer = Observer(load_layout(self.encoding.layout), self.encoding.observation, self.encoding.horizon_steps)
         if self.encoding.history not in ("none", "prev_action"):
             raise ValueError(f"unknown history {self.encoding.history!r}; known: 'none', 'prev_action'")
         self.history_free = self.encoding.history == "none"
@@ -90,7 +92,7 @@ class TorchPolicy(Policy):
 
     def observations(self, state: BatchState, seat: int) -> np.ndarray:
         """``(B, *obs_shape)`` the observations of the player in ``seat``."""
-        obs = self._observer.encode(state)[:, seat]
+        obs = self.observer.encode(state)[:, seat]
         if self.history_free:
             return obs
         previous = self._previous.get(seat)
