@@ -45,6 +45,7 @@ from bnash.evaluate.pairings import run_pairing
 from bnash.evaluate.published import carroll_mean
 from bnash.players import Player
 from bnash.policies.artifact import load_policy
+from bnash.tables import markdown_table
 from bnash.train.bc.command import train_human_models
 
 MODELS, RESULTS = Path("bnash/models"), Path("benchmarks/results")
@@ -96,18 +97,21 @@ def measure(layouts: list[str], seeds: list[int], episodes: int, data_dir: str, 
 
 
 def markdown(results: dict[str, Any], seeds: list[int], episodes: int) -> str:
+    columns = ["layout", "setting", *(c for p in PAIRINGS for c in (p, f"{p} / Carroll")), "epoch kept", "val acc"]
+    rows = []
+    for layout, settings in results.items():
+        for name, e in settings.items():
+            row = {"layout": layout, "setting": name, "epoch kept": f"{e['h_proxy_best_epoch_mean']:.1f}",
+                   "val acc": f"{e['h_proxy_val_accuracy_mean']:.3f}"}
+            for pairing in PAIRINGS:
+                row[pairing] = f"{e[pairing]['mean']:.1f} ± {e[pairing]['stderr']:.1f}"
+                row[f"{pairing} / Carroll"] = f"{e[pairing]['over_carroll']:.2f}"
+            rows.append(row)
     lines = ["# The clones' early stopping, three ways (`benchmarks/clone_validation.py`)", "",
              f"BC and H_proxy of training seeds {seeds} per setting, played with the unstuck rule, {episodes} episodes"
              " a seed (half in each seat): mean ± SE across seeds, and over Carroll et al.'s mean of the two orders"
              " (REFERENCE §7). `epoch kept` and `val acc` are H_proxy's means over seeds.", "",
-             "| layout | setting | BC + H_proxy | / Carroll | H_proxy + H_proxy | / Carroll | epoch kept | val acc |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
-    for layout, settings in results.items():
-        for name, e in settings.items():
-            bc, hp = e["BC + H_proxy"], e["H_proxy + H_proxy"]
-            lines.append(f"| {layout} | {name} | {bc['mean']:.1f} ± {bc['stderr']:.1f} | {bc['over_carroll']:.2f} |"
-                         f" {hp['mean']:.1f} ± {hp['stderr']:.1f} | {hp['over_carroll']:.2f} |"
-                         f" {e['h_proxy_best_epoch_mean']:.1f} | {e['h_proxy_val_accuracy_mean']:.3f} |")
+             markdown_table(rows, columns)]
     return "\n".join(lines) + "\n"
 
 

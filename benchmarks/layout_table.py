@@ -40,6 +40,7 @@ from bnash.evaluate.harness import POSITIONS
 from bnash.evaluate.pairings import run_pairing
 from bnash.evaluate.published import carroll_mean, carroll_text
 from bnash.players import Player
+from bnash.tables import markdown_table
 
 RESULTS = Path("benchmarks/results")
 MAIN_JOB = "cramped_room"  # its experiment is the main job, whose files are the README's first table
@@ -105,6 +106,55 @@ def target_met(kind: str, ratio: float) -> bool:
     return ratio >= 1.0 if kind == "at or above" else abs(ratio - 1.0) <= 0.1
 
 
+def pairings_table(layout: str, rows: list[dict[str, Any]], human: dict[str, float]) -> str:
+    """One layout's table: a row per pairing (:func:`layout_rows`), then the layout's human-human anchor."""
+    columns = ["pairing", "bnash", "agent first / second", "per seed", "Carroll et al.", "bnash / Carroll"]
+    table_rows = []
+    for row in rows:
+        seats = row.get("by_position")
+        seat_text = " / ".join(f"{seats[p]:.1f}" for p in POSITIONS) if seats else "not kept"
+        error = f" ± {row['stderr']:.1f}" if row["stderr"] is not None else ""
+        per_seed = ", ".join(f"{v:.0f}" for _, v in sorted(row["per_seed"].items(), key=lambda kv: int(kv[0])))
+        ratio = f"{row['over_carroll']:.2f}" if "over_carroll" in row else ""
+        table_rows.append(dict(zip(columns, [row["pairing"], f"{row['mean']:.1f}{error}", seat_text, per_seed,
+                                             row.get("carroll", ""), ratio], strict=True)))
+    # The anchor's row by hand: its blank cells are "| |", where markdown_table writes "|  |".
+    anchor = (f"| human + human (2019 games, first 400 steps) | {human['mean']:.1f} ± {human['stderr']:.1f} |"
+              f" | | {carroll_text(layout, 'human + human')} | |")
+    return markdown_table(table_rows, columns) + "\n" + anchor
+
+
+def summary_table(tables: dict[str, dict[str, Any]]) -> str:
+    """bnash's mean ± SE of each layout and pairing, Carroll et al.'s mean of the two orders in brackets."""
+    pairings = ["PPO_SP + PPO_SP", "PPO_SP + H_proxy", "Bayes-Nash (no human data) + H_proxy", "PPO_BC + H_proxy",
+                "Bayes-Nash (human data) + H_proxy", "BC + H_proxy", "H_proxy + H_proxy"]
+    table_rows = []
+    for layout, table in tables.items():
+        by_label = {row["pairing"]: row for row in table["rows"]}
+        table_row = {"layout": layout}
+        for label in pairings:
+            row = by_label[label]
+            error = f" ± {row['stderr']:.1f}" if row["stderr"] is not None else ""
+            carroll = f" ({carroll_mean(layout, row['carroll_pairing']):.1f})" if row["carroll_pairing"] else ""
+            table_row[label] = f"{row['mean']:.1f}{error}{carroll}"
+        table_rows.append(table_row)
+    return markdown_table(table_rows, ["layout", *pairings])
+
+
+def targets_table(tables: dict[str, dict[str, Any]]) -> str:
+    """Each layout's bnash / Carroll on each of the issue's targets, and whether it meets it."""
+    columns = {pairing: f"{pairing} {kind} Carroll" for pairing, kind in TARGETS}
+    table_rows = []
+    for layout, table in tables.items():
+        by_label = {row["pairing"]: row for row in table["rows"]}
+        table_row = {"layout": layout}
+        for pairing, kind in TARGETS:
+            ratio = by_label[pairing]["over_carroll"]
+            table_row[columns[pairing]] = f"{ratio:.2f}: {'met' if target_met(kind, ratio) else '**missed**'}"
+        table_rows.append(table_row)
+    return markdown_table(table_rows, ["layout", *columns.values()])
+
+
 def markdown(tables: dict[str, dict[str, Any]], anchors: dict[str, Any]) -> str:
     lines = ["# The replication on every layout (`benchmarks/layout_table.py`)", "",
              "Sparse team reward per 400-step episode: mean ± standard error across training seeds of each seed's mean"
@@ -118,19 +168,7 @@ def markdown(tables: dict[str, dict[str, Any]], anchors: dict[str, Any]) -> str:
                   f"{len(info['seeds'])} training seeds, {info['episodes_per_seed']} episodes a seed and pairing"
                   f" (half in each seat); Bayes-Nash planning `{planning}`; experiment commit"
                   f" `{info['git_commit'][:12]}`.", "",
-                  "| pairing | bnash | agent first / second | per seed | Carroll et al. | bnash / Carroll |",
-                  "| --- | --- | --- | --- | --- | --- |"]
-        for row in table["rows"]:
-            seats = row.get("by_position")
-            seat_text = " / ".join(f"{seats[p]:.1f}" for p in POSITIONS) if seats else "not kept"
-            error = f" ± {row['stderr']:.1f}" if row["stderr"] is not None else ""
-            per_seed = ", ".join(f"{v:.0f}" for _, v in sorted(row["per_seed"].items(), key=lambda kv: int(kv[0])))
-            ratio = f"{row['over_carroll']:.2f}" if "over_carroll" in row else ""
-            lines.append(f"| {row['pairing']} | {row['mean']:.1f}{error} | {seat_text} | {per_seed} |"
-                         f" {row.get('carroll', '')} | {ratio} |")
-        human = anchors[layout]["all"]["first_400"]
-        lines.append(f"| human + human (2019 games, first 400 steps) | {human['mean']:.1f} ± {human['stderr']:.1f} |"
-                     f" | | {carroll_text(layout, 'human + human')} | |")
+                  pairings_table(layout, table["rows"], anchors[layout]["all"]["first_400"])]
         claims = info.get("claim_tests", {})
         if claims:
             lines += ["", "The paper's claims, one-sided Welch tests across seeds (Bayes-Nash's per-seed means against"
@@ -138,29 +176,8 @@ def markdown(tables: dict[str, dict[str, Any]], anchors: dict[str, Any]) -> str:
             for key, tests in claims.items():
                 lines.append(f"- {key}: " + "; ".join(f"Bayes-Nash {t['claim']}: p = {t['p']:.3g}" for t in tests))
         lines.append("")
-    summary_rows = ["PPO_SP + PPO_SP", "PPO_SP + H_proxy", "Bayes-Nash (no human data) + H_proxy", "PPO_BC + H_proxy",
-                    "Bayes-Nash (human data) + H_proxy", "BC + H_proxy", "H_proxy + H_proxy"]
     lines += ["## All layouts", "", "bnash's mean ± SE across training seeds; Carroll et al.'s mean of the two orders in"
-              " brackets.", "", "| layout | " + " | ".join(summary_rows) + " |", "| --- |" + " --- |" * len(summary_rows)]
-    for layout, table in tables.items():
-        by_label = {row["pairing"]: row for row in table["rows"]}
-        cells = []
-        for label in summary_rows:
-            row = by_label[label]
-            error = f" ± {row['stderr']:.1f}" if row["stderr"] is not None else ""
-            carroll = f" ({carroll_mean(layout, row['carroll_pairing']):.1f})" if row["carroll_pairing"] else ""
-            cells.append(f"{row['mean']:.1f}{error}{carroll}")
-        lines.append(f"| {layout} | " + " | ".join(cells) + " |")
-    lines += ["", "## The targets", "",
-              "| layout | " + " | ".join(f"{pairing} {kind} Carroll" for pairing, kind in TARGETS) + " |",
-              "| --- |" + " --- |" * len(TARGETS)]
-    for layout, table in tables.items():
-        by_label = {row["pairing"]: row for row in table["rows"]}
-        cells = []
-        for pairing, kind in TARGETS:
-            ratio = by_label[pairing]["over_carroll"]
-            cells.append(f"{ratio:.2f}: {'met' if target_met(kind, ratio) else '**missed**'}")
-        lines.append(f"| {layout} | " + " | ".join(cells) + " |")
+              " brackets.", "", summary_table(tables), "", "## The targets", "", targets_table(tables)]
     return "\n".join(lines) + "\n"
 
 

@@ -32,6 +32,7 @@ from scipy import stats
 from bnash.env.constants import DISH_DISPENSER, FLOOR, ONION_DISPENSER, POT, SERVING
 from bnash.env.layouts import STUDY_LAYOUTS, Layout, load_layout
 from bnash.policies.artifact import load_policy
+from bnash.tables import markdown_table
 
 MODELS, RESULTS = Path("bnash/models"), Path("benchmarks/results")
 STATIONS = {"onion": ONION_DISPENSER, "dish": DISH_DISPENSER, "pot": POT, "serving": SERVING}
@@ -111,6 +112,35 @@ def spearman(xs: list[float], ys: list[float]) -> dict[str, float]:
     return {"rho": round(float(result.statistic), 3), "p": float(result.pvalue), "n": len(xs)}
 
 
+def noop1_table(noop1: list[dict[str, Any]]) -> str:
+    columns = ["layout", "seed", "seat 0 cannot reach", "seat 1 cannot reach", "best sparse (train)", "best shaped (train)",
+               "first soup at env step", "entropy, first / max", "shaped reward off at", "evaluation"]
+    rows = []
+    for r in noop1:
+        blocked = [", ".join(r["blocked_stations"][s]) or "nothing" for s in (0, 1)]
+        first = f"{r['first_soup_env_steps']:,.0f}" if r["first_soup_env_steps"] is not None else "never"
+        off = f"{r['shaping_off_env_steps']:,.0f}" if r["shaping_off_env_steps"] is not None else "never"
+        rows.append(dict(zip(columns, [r["layout"], r["seed"], *blocked, f"{r['best_train_sparse']:.1f}",
+                                       f"{r['best_train_shaped']:.1f}", f"{first} of {r['env_steps']:,.0f}",
+                                       f"{r['entropy_first']:.2f} / {r['entropy_max']:.2f}", off,
+                                       f"{r['evaluation']:.0f}"], strict=True)))
+    return markdown_table(rows, columns)
+
+
+def clones_table(clones: list[dict[str, Any]]) -> str:
+    rows = [{"layout": r["layout"], "model": r["model"], "seed": r["seed"], "validation games": r["val_games"],
+             "epoch kept / trained": f"{r['best_epoch']} / {r['epochs']}", "validation accuracy": f"{r['val_accuracy']:.3f}",
+             "return with itself": f"{r['return_with_itself']:.0f}"} for r in clones]
+    return markdown_table(rows, ["layout", "model", "seed", "validation games", "epoch kept / trained",
+                                 "validation accuracy", "return with itself"])
+
+
+def ppo_bc_table(ppo_bc: list[dict[str, Any]]) -> str:
+    rows = [{"layout": r["layout"], "seed": r["seed"], "BC with itself": f"{r['bc']:.0f}",
+             "PPO_BC with BC": f"{r['ppo_bc']:.0f}"} for r in ppo_bc]
+    return markdown_table(rows, ["layout", "seed", "BC with itself", "PPO_BC with BC"])
+
+
 def markdown(noop1: list[dict[str, Any]], clones: list[dict[str, Any]], clone_corr: dict[str, float],
              ppo_bc: list[dict[str, Any]], ppo_bc_corr: dict[str, float]) -> str:
     lines = ["# What does not learn (`benchmarks/not_learning.py`)", "",
@@ -118,32 +148,17 @@ def markdown(noop1: list[dict[str, Any]], clones: list[dict[str, Any]], clone_co
              "Stations out of reach of each seat while the other player stays on its start cell (breadth-first"
              " search of the floor); the learning history's best sparse and shaped training returns, its first"
              " soup, and the evaluation with its training partner (both seats, `shipped_models.json`).", "",
-             "| layout | seed | seat 0 cannot reach | seat 1 cannot reach | best sparse (train) | best shaped (train)"
-             " | first soup at env step | entropy, first / max | shaped reward off at | evaluation |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    for r in noop1:
-        blocked = [", ".join(r["blocked_stations"][s]) or "nothing" for s in (0, 1)]
-        first = f"{r['first_soup_env_steps']:,.0f}" if r["first_soup_env_steps"] is not None else "never"
-        off = f"{r['shaping_off_env_steps']:,.0f}" if r["shaping_off_env_steps"] is not None else "never"
-        lines.append(f"| {r['layout']} | {r['seed']} | {blocked[0]} | {blocked[1]} | {r['best_train_sparse']:.1f} |"
-                     f" {r['best_train_shaped']:.1f} | {first} of {r['env_steps']:,.0f} |"
-                     f" {r['entropy_first']:.2f} / {r['entropy_max']:.2f} | {off} | {r['evaluation']:.0f} |")
-    lines += ["", "## The clones: early stopping against their play", "",
-              f"Spearman's rank correlation of the epoch early stopping kept with the clone's return with itself"
-              f" (relative to its layout and model's mean over seeds), across {clone_corr['n']} clones:"
-              f" rho = {clone_corr['rho']:.2f}, p = {clone_corr['p']:.2g}.", "",
-              "| layout | model | seed | validation games | epoch kept / trained | validation accuracy | return with itself |",
-              "| --- | --- | --- | --- | --- | --- | --- |"]
-    for r in clones:
-        lines.append(f"| {r['layout']} | {r['model']} | {r['seed']} | {r['val_games']} | {r['best_epoch']} / {r['epochs']}"
-                     f" | {r['val_accuracy']:.3f} | {r['return_with_itself']:.0f} |")
-    lines += ["", "## PPO_BC and the BC it trained with", "",
-              f"Spearman's rank correlation of BC's return with itself and PPO_BC's return with that BC (both relative"
-              f" to their layout's mean), across {ppo_bc_corr['n']} seeds: rho = {ppo_bc_corr['rho']:.2f},"
-              f" p = {ppo_bc_corr['p']:.2g}.", "",
-              "| layout | seed | BC with itself | PPO_BC with BC |", "| --- | --- | --- | --- |"]
-    for r in ppo_bc:
-        lines.append(f"| {r['layout']} | {r['seed']} | {r['bc']:.0f} | {r['ppo_bc']:.0f} |")
+             noop1_table(noop1),
+             "", "## The clones: early stopping against their play", "",
+             f"Spearman's rank correlation of the epoch early stopping kept with the clone's return with itself"
+             f" (relative to its layout and model's mean over seeds), across {clone_corr['n']} clones:"
+             f" rho = {clone_corr['rho']:.2f}, p = {clone_corr['p']:.2g}.", "",
+             clones_table(clones),
+             "", "## PPO_BC and the BC it trained with", "",
+             f"Spearman's rank correlation of BC's return with itself and PPO_BC's return with that BC (both relative"
+             f" to their layout's mean), across {ppo_bc_corr['n']} seeds: rho = {ppo_bc_corr['rho']:.2f},"
+             f" p = {ppo_bc_corr['p']:.2g}.", "",
+             ppo_bc_table(ppo_bc)]
     return "\n".join(lines) + "\n"
 
 

@@ -33,6 +33,7 @@ from bnash.episodes import mean_and_stderr, sparse_returns_in_both_seats
 from bnash.players import build_player
 from bnash.policies.artifact import load_policy
 from bnash.policies.base import Policy
+from bnash.tables import markdown_table
 
 MODELS, RESULTS = Path("bnash/models"), Path("benchmarks/results")
 FILE = re.compile(r"(?P<name>.+)_s(?P<seed>\d+)\.pt$")
@@ -67,6 +68,60 @@ def across_seeds(by_seed: dict[int, float]) -> tuple[float, float]:
     return mean_and_stderr(values) if len(values) > 1 else (float(values[0]), float("nan"))
 
 
+def summarise(rows: dict[tuple[str, str], dict[int, float]], bare: dict[tuple[str, str], dict[int, float]]) -> dict[str, Any]:
+    """The figures saved as JSON, per ``<layout>/<name>`` (returns rounded to 0.1)."""
+    summary: dict[str, Any] = {}
+    for (layout, name), by_seed in sorted(rows.items()):
+        seeds = sorted(by_seed)
+        mean, stderr = across_seeds(by_seed)
+        summary[f"{layout}/{name}"] = {"seeds": seeds, "mean": round(mean, 1),
+                                       "stderr_across_seeds": None if np.isnan(stderr) else round(stderr, 1),
+                                       "per_seed": {str(s): round(by_seed[s], 1) for s in seeds}}
+        if (layout, name) in bare:
+            summary[f"{layout}/{name}"]["without_unstuck_mean"] = round(across_seeds(bare[layout, name])[0], 1)
+    return summary
+
+
+def models_table(rows: dict[tuple[str, str], dict[int, float]], bare: dict[tuple[str, str], dict[int, float]]) -> str:
+    """A row per (layout, model): its return with its training partner across seeds, the clones' also without the rule."""
+    columns = ["layout", "model", "with", "training seeds", "mean over seeds", "SE across seeds", "per seed",
+               "clones without the unstuck rule: mean (SE)"]
+    table_rows = []
+    for (layout, name), by_seed in sorted(rows.items()):
+        seeds = sorted(by_seed)
+        mean, stderr = across_seeds(by_seed)
+        without = ""
+        if (layout, name) in bare:
+            bare_mean, bare_stderr = across_seeds(bare[layout, name])
+            without = f"{bare_mean:.1f}" + ("" if np.isnan(bare_stderr) else f" ({bare_stderr:.1f})")
+        partner = {"ppo_bc": "BC", "ppo_sp": "itself", "bc": "itself", "h_proxy": "itself"}.get(
+            name, f"PPO_SP, noop {name.removeprefix('ppo_noop')}")
+        table_rows.append(dict(zip(columns, [layout, name, partner, len(seeds), f"{mean:.1f}",
+                                             "" if np.isnan(stderr) else f"{stderr:.1f}",
+                                             ", ".join(f"{by_seed[s]:.0f}" for s in seeds), without], strict=True)))
+    return markdown_table(table_rows, columns)
+
+
+def anchors_table(summary: dict[str, Any], anchors: dict[str, Any]) -> str:
+    """Each layout's PPO_SP + PPO_SP (from :func:`summarise`) against its human-human anchor."""
+    table_rows = []
+    for layout, anchor in sorted(anchors.items()):
+        sp = summary.get(f"{layout}/ppo_sp")
+        human = anchor["all"]["first_400"]
+        table_rows.append({"layout": layout, "PPO_SP + PPO_SP": f"{sp['mean']:.1f}" if sp else "not trained",
+                           "human + human": f"{human['mean']:.1f} ± {human['stderr']:.1f}",
+                           "above the anchor": ("yes" if sp["mean"] > human["mean"] else "**no**") if sp else ""})
+    return markdown_table(table_rows, ["layout", "PPO_SP + PPO_SP", "human + human", "above the anchor"])
+
+
+def markdown(rows: dict[tuple[str, str], dict[int, float]], bare: dict[tuple[str, str], dict[int, float]],
+             summary: dict[str, Any], anchors: dict[str, Any]) -> str:
+    """The two tables (no trailing newline): ``rows`` and ``bare`` map (layout, name) to each seed's mean return."""
+    return "\n".join([models_table(rows, bare), "",
+                      "PPO_SP in self-play against the layout's human-human games (first 400 steps, mean ± SE across games):",
+                      "", anchors_table(summary, anchors)])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=20, help="episodes per model, half in each seat")
@@ -84,35 +139,8 @@ def main() -> None:
         if name in CLONES:
             bare.setdefault((layout, name), {})[seed] = mean_return(layout, load_policy(path), load_policy(path),
                                                                      args.episodes, seed)
-    summary: dict[str, Any] = {}
-    lines = ["| layout | model | with | training seeds | mean over seeds | SE across seeds | per seed"
-             " | clones without the unstuck rule: mean (SE) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
-    for (layout, name), by_seed in sorted(rows.items()):
-        seeds = sorted(by_seed)
-        mean, stderr = across_seeds(by_seed)
-        summary[f"{layout}/{name}"] = {"seeds": seeds, "mean": round(mean, 1),
-                                       "stderr_across_seeds": None if np.isnan(stderr) else round(stderr, 1),
-                                       "per_seed": {str(s): round(by_seed[s], 1) for s in seeds}}
-        without = ""
-        if (layout, name) in bare:
-            bare_mean, bare_stderr = across_seeds(bare[layout, name])
-            summary[f"{layout}/{name}"]["without_unstuck_mean"] = round(bare_mean, 1)
-            without = f"{bare_mean:.1f}" + ("" if np.isnan(bare_stderr) else f" ({bare_stderr:.1f})")
-        partner = {"ppo_bc": "BC", "ppo_sp": "itself", "bc": "itself", "h_proxy": "itself"}.get(
-            name, f"PPO_SP, noop {name.removeprefix('ppo_noop')}")
-        lines.append(f"| {layout} | {name} | {partner} | {len(seeds)} | {mean:.1f} | "
-                     f"{'' if np.isnan(stderr) else f'{stderr:.1f}'} | "
-                     + ", ".join(f"{by_seed[s]:.0f}" for s in seeds) + f" | {without} |")
-    lines += ["", "PPO_SP in self-play against the layout's human-human games (first 400 steps, mean ± SE across games):", "",
-              "| layout | PPO_SP + PPO_SP | human + human | above the anchor |", "| --- | --- | --- | --- |"]
-    for layout, anchor in sorted(anchors["anchors"].items()):
-        sp = summary.get(f"{layout}/ppo_sp")
-        human = anchor["all"]["first_400"]
-        sp_text = f"{sp['mean']:.1f}" if sp else "not trained"
-        verdict = ("yes" if sp["mean"] > human["mean"] else "**no**") if sp else ""
-        lines.append(f"| {layout} | {sp_text} | {human['mean']:.1f} ± {human['stderr']:.1f} | {verdict} |")
-    text = "\n".join(lines)
+    summary = summarise(rows, bare)
+    text = markdown(rows, bare, summary, anchors["anchors"])
     print(text)
     (RESULTS / "shipped_models.md").write_text(text + "\n")
     (RESULTS / "shipped_models.json").write_text(json.dumps(summary, indent=1))

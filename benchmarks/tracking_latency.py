@@ -30,6 +30,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from bnash.runtime.tracking_server import NO_TELEMETRY, PASSWORD_ENV, USERNAME_ENV, TrackingServer  # noqa: E402
+from bnash.tables import markdown_table  # noqa: E402
 
 CALLS = ("create run", "log 60 params", "log 10 metrics", "log a 1 KB artifact", "end run")
 SERVERS = ("gunicorn", "uvicorn")
@@ -93,17 +94,18 @@ def summary(times: dict[str, dict[str, list[float]]]) -> dict[str, dict[str, flo
 
 
 def markdown(medians: dict[str, dict[str, float]], rounds: int, jobs: int, note: str) -> str:
+    columns = ["call", "gunicorn (4 threads a worker)", "uvicorn (MLflow's default)", "uvicorn / gunicorn"]
+    rows = []
+    for name in (*CALLS, "sequence"):
+        g, u = medians["gunicorn"][name], medians["uvicorn"][name]
+        label = "the whole sequence (a job's calls)" if name == "sequence" else name
+        rows.append(dict(zip(columns, [label, g, u, f"{u / g:.2f}"], strict=True)))
     lines = ["# Tracking-server latency per call (`benchmarks/tracking_latency.py`)", "",
              f"bnash's tracking server (PostgreSQL, basic auth, proxied artifacts, 2 workers) under each HTTP server,"
              f" {rounds} alternating rounds of {jobs} job-shaped call sequences, one client, one call at a time."
              " Median milliseconds per call.", "",
-             "| call | gunicorn (4 threads a worker) | uvicorn (MLflow's default) | uvicorn / gunicorn |",
-             "| --- | --- | --- | --- |"]
-    for name in (*CALLS, "sequence"):
-        g, u = medians["gunicorn"][name], medians["uvicorn"][name]
-        label = "the whole sequence (a job's calls)" if name == "sequence" else name
-        lines.append(f"| {label} | {g} | {u} | {u / g:.2f} |")
-    lines += ["", f"Run on {time.strftime('%Y-%m-%d')}; {note or 'nothing else noted.'}"]
+             markdown_table(rows, columns),
+             "", f"Run on {time.strftime('%Y-%m-%d')}; {note or 'nothing else noted.'}"]
     return "\n".join(lines) + "\n"
 
 
