@@ -12,7 +12,14 @@ for cramped_room), so the rows are paired and comparable:
   belief, each type alone through the planner;
 - with partners that are one of the types (PPO_SP, and PPO_SP with noop rate 0.75), the oracle
   that knows the true type, and the belief's accuracy: how often and how soon the HMM puts the
-  true type on top (``belief_accuracy.png``).
+  true type on top (``belief_accuracy.png``);
+- the partner-population types (``bnash pipeline population.enabled=true``): FCP, each new type's
+  robot alone (the best of them on each partner is "best new type", an upper bound for picking
+  one), Bayes-Nash over the population's types without human data (``conf/types/population.yaml``:
+  one type per member, with PPO_SP and PPO_noop^0.75) and with PPO_BC added
+  (``population_human_data``), and the population agent with one thing changed: one mixture type
+  per family instead of one type per member (``population_mixture``), and each family left out
+  (``population_without_skills``, ``_biases``, ``_noop``).
 
 Each training seed's models differ in quality (one seed's PPO_SP and PPO_noop^0.75 score half of
 the others' with H_proxy), so the standard errors across seeds are wide while the rows move
@@ -22,9 +29,11 @@ differences, its standard error, and a one-sided paired t-test (scipy).
 
 Writes ``benchmarks/results/ablations.{json,md}`` and the plot; ends with one JSON line
 (``bayes_nash``, ``k1``, ``best_single``, ``ppo_bc``, ``constant_game_share`` for the default agent
-with H_proxy, and more). ``--quick``: 2 seeds x 2 episodes. ``--from-results`` rewrites the tables
-and the JSON line from the saved ``ablations.json`` without playing; ``--only TEXT --merge`` plays only
-the rows whose name contains TEXT and adds them to it.
+with H_proxy, and more; with the population rows ``fcp``, ``bayes_nash_population``,
+``bayes_nash_population_human_data``, ``bayes_nash_population_minus_ppo_bc_paired`` and its ``_p``,
+``bayes_nash_population_over_fcp_ratio``, ...). ``--quick``: 2 seeds x 2 episodes. ``--from-results`` rewrites the tables
+and the JSON line from the saved ``ablations.json`` without playing; ``--only REGEX --merge`` plays only
+the rows whose name REGEX finds (``re.search``) and adds them to it.
 """
 
 from __future__ import annotations
@@ -32,11 +41,13 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import re
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from omegaconf import OmegaConf
 
 from bnash.bayes_nash.agent import BayesNashSettings
 from bnash.bayes_nash.type_set import TypeSpec
@@ -54,6 +65,16 @@ PAPER_TYPES = ["ppo_sp", "ppo_noop0.75"]
 DEFAULT = BayesNashSettings()
 DEFAULT_ROW = "Bayes-Nash (default: leaf values)"
 SINGLES = ("PPO_SP", "PPO_noop0.75")  # the type set's own policies: the best of them is "best single"
+CONF_TYPES = Path(__file__).resolve().parent.parent / "conf" / "types"
+POPULATION_ROW = "Bayes-Nash population (no human data)"
+POPULATION_HUMAN_DATA_ROW = "Bayes-Nash population + PPO_BC (human data)"
+POPULATION_ABLATIONS = {  # row -> its conf/types set: the population with one thing changed
+    "  population, one mixture type per family": "population_mixture",
+    "  population without the skill levels": "population_without_skills",
+    "  population without the biased partners": "population_without_biases",
+    "  population without the noop type": "population_without_noop",
+}
+NEW_TYPE_PREFIX = "new type alone: "  # a population type's robot played alone (the best is "best new type")
 
 
 # Episode seed s plays training seed s's models (cramped_room ships seeds 0-4 of every model); a
@@ -69,6 +90,25 @@ def bayes_nash(name: str, types: list[str | TypeSpec] | None = None, **settings:
 
 def policy(name: str, spec: str) -> Player:
     return Player(PlayerConfig(name=name, policy=spec), fallback_model_seed=MODEL_SEED)
+
+
+def type_set(name: str) -> list[str | TypeSpec]:
+    """The type set of ``conf/types/<name>.yaml`` (the configs ``bnash evaluate +types=<name>`` reads)."""
+    types = OmegaConf.to_container(OmegaConf.load(CONF_TYPES / f"{name}.yaml")["types"])
+    assert isinstance(types, list)
+    return [t if isinstance(t, str) else TypeSpec(**t) for t in types]
+
+
+def population_rows(true_type: str | None) -> list[Player]:
+    """The population-types rows (issue 22): FCP and each new type's robot alone, Bayes-Nash over the
+    population's types without and with human data, and the population's ablations by family."""
+    robots = [t.robot for t in type_set("population") if isinstance(t, TypeSpec)] + ["br_skills", "br_biased"]
+    rows = [policy("FCP", "fcp"), *(policy(f"{NEW_TYPE_PREFIX}{robot}", robot) for robot in robots)]
+    rows.append(bayes_nash(POPULATION_ROW, types=type_set("population"), true_type=true_type))
+    for label, name in POPULATION_ABLATIONS.items():
+        rows.append(bayes_nash(label, types=type_set(name)))
+    rows.append(bayes_nash(POPULATION_HUMAN_DATA_ROW, types=type_set("population_human_data"), true_type=true_type))
+    return rows
 
 
 def agents_against(partner: str) -> list[Player]:
@@ -91,7 +131,7 @@ def agents_against(partner: str) -> list[Player]:
     if true_type:
         rows.append(bayes_nash(f"  oracle type ({true_type})", ablation="oracle", true_type=true_type))
         rows[3] = bayes_nash(DEFAULT_ROW, true_type=true_type)
-    return rows
+    return rows + population_rows(true_type)
 
 
 def belief_top_curve(result: PairingResult, true_type: str) -> np.ndarray:
@@ -121,14 +161,30 @@ def paired_difference(rows: dict[str, dict[str, Any]], agent: str, reference: st
             "ratio": rows[agent]["mean"] / rows[reference]["mean"], "p": p}
 
 
+def best_new_type(rows: dict[str, dict[str, Any]]) -> str | None:
+    """The best-scoring population type's robot played alone, if any ran (chosen on this partner's
+    own result: an upper bound for choosing one new type)."""
+    return max((n for n in rows if n.startswith(NEW_TYPE_PREFIX)), key=lambda n: rows[n]["mean"], default=None)
+
+
 def paired_comparisons(rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
-    """Every Bayes-Nash row against the best single policy and PPO_BC; the default against each ablation."""
+    """Every Bayes-Nash row against the best single policy and PPO_BC; the default against each of
+    its ablations; the population rows against FCP, the best new type and today's default, and the
+    population agent against each of its ablations by family."""
     agents = [n for n, row in rows.items() if "constant_game_share" in row]  # the Bayes-Nash rows
+    population = [n for n in (POPULATION_ROW, *(a.strip() for a in POPULATION_ABLATIONS), POPULATION_HUMAN_DATA_ROW)
+                  if n in rows]
     best = best_single(rows)
     references = ([best] if best else []) + (["PPO_BC"] if "PPO_BC" in rows else [])
     out = [paired_difference(rows, a, ref) for ref in references for a in agents]
     # What each part adds: the default minus the agent with that part removed or changed.
-    return out + [paired_difference(rows, DEFAULT_ROW, a) for a in agents if a != DEFAULT_ROW]
+    out += [paired_difference(rows, DEFAULT_ROW, a) for a in agents if a != DEFAULT_ROW and a not in population]
+    new = best_new_type(rows)
+    population_refs = [r for r in ("FCP", new, DEFAULT_ROW) if r and r in rows]
+    out += [paired_difference(rows, a, ref) for ref in population_refs for a in population]
+    if POPULATION_ROW in rows:  # what each family adds to the population's types
+        out += [paired_difference(rows, POPULATION_ROW, a) for a in population[1:] if a != POPULATION_HUMAN_DATA_ROW]
+    return out
 
 
 def paired_tables(results: dict[str, dict[str, Any]]) -> tuple[str, dict[str, list[dict[str, Any]]]]:
@@ -171,6 +227,35 @@ def summary_line(results: dict[str, dict[str, Any]], paired: dict[str, list[dict
     if "ppo_sp" in results:
         line["bayes_nash_with_ppo_sp"] = round(results["ppo_sp"][DEFAULT_ROW]["mean"], 2)
         line["ppo_sp_with_ppo_sp"] = round(results["ppo_sp"]["PPO_SP"]["mean"], 2)
+    if POPULATION_ROW in h:
+        line |= population_summary(results, paired.get("h_proxy", []))
+    return line
+
+
+def population_summary(results: dict[str, dict[str, Any]], paired_h: list[dict[str, Any]]) -> dict[str, Any]:
+    """The population rows' keys of the JSON line (issue 22): with H_proxy, and the PPO_SP check."""
+    h = results["h_proxy"]
+    new = best_new_type(h)
+    line: dict[str, Any] = {
+        "fcp": round(h["FCP"]["mean"], 2) if "FCP" in h else None,
+        "best_new_type": round(h[new]["mean"], 2) if new else None,
+        "best_new_type_name": new[len(NEW_TYPE_PREFIX):] if new else None,
+        "bayes_nash_population": round(h[POPULATION_ROW]["mean"], 2),
+        "bayes_nash_population_human_data": round(h.get(POPULATION_HUMAN_DATA_ROW, {}).get("mean", float("nan")), 2),
+    }
+    for r in paired_h:
+        if r["agent"] == POPULATION_ROW and r["reference"] == "PPO_BC":
+            line["bayes_nash_population_minus_ppo_bc_paired"] = round(r["diff"], 2)
+            line["bayes_nash_population_minus_ppo_bc_p"] = round(r["p"], 4)
+        if r["agent"] == POPULATION_ROW and r["reference"] == "FCP":
+            line["bayes_nash_population_over_fcp_ratio"] = round(r["ratio"], 3)
+            line["bayes_nash_population_minus_fcp_paired"] = round(r["diff"], 2)
+            line["bayes_nash_population_minus_fcp_p"] = round(r["p"], 4)
+    for label in POPULATION_ABLATIONS:
+        key = label.strip().replace("population, ", "population_").replace(" ", "_").replace(",", "")
+        line[f"bayes_nash_{key}"] = round(h.get(label.strip(), {}).get("mean", float("nan")), 2)
+    if "ppo_sp" in results and POPULATION_ROW in results["ppo_sp"]:
+        line["bayes_nash_population_with_ppo_sp"] = round(results["ppo_sp"][POPULATION_ROW]["mean"], 2)
     return line
 
 
@@ -203,7 +288,7 @@ def main() -> None:
     parser.add_argument("--partners", default="h_proxy;ppo_sp;noop(ppo_sp,0.75)", help="separated by ;")
     parser.add_argument("--num-cpus", type=int, default=2)
     parser.add_argument("--from-results", action="store_true", help="rewrite the tables from ablations.json")
-    parser.add_argument("--only", default="", help="run only the rows whose name contains this text")
+    parser.add_argument("--only", default="", help="run only the rows whose name this regular expression finds (re.search)")
     parser.add_argument("--merge", action="store_true",
                         help="add the rows run to the saved ablations.json (same seeds and episodes) instead of replacing it")
     args = parser.parse_args()
@@ -226,7 +311,7 @@ def run(args: argparse.Namespace, seeds: list[int], per_unit: int) -> None:
         partner = policy(partner_spec, partner_spec)
         agents = agents_against(partner_spec)
         rows = results.setdefault(partner_spec, {})
-        for agent in (a for a in agents if args.only in a.name):
+        for agent in (a for a in agents if re.search(args.only, a.name)):
             t0 = time.time()
             result = evaluate_pairing(agent, partner, LAYOUT, seeds, per_unit, 400, runner)
             mean, stderr = result.summary()
@@ -238,7 +323,7 @@ def run(args: argparse.Namespace, seeds: list[int], per_unit: int) -> None:
                 RESULTS.mkdir(exist_ok=True)
                 (RESULTS / "ablations_partial.json").write_text(json.dumps(results, indent=1, default=float))
             true_type = agent.config.bayes_nash.true_type if agent.is_bayes_nash else None
-            if agent.name.startswith("Bayes-Nash") and true_type:
+            if agent.name.strip() == DEFAULT_ROW and true_type:  # the plot follows the default agent
                 curves[f"{partner_spec} (true type {true_type})"] = belief_top_curve(result, true_type)
         order = [a.name.strip() for a in agents]  # merged rows in the table's order
         results[partner_spec] = dict(sorted(rows.items(), key=lambda kv: order.index(kv[0]) if kv[0] in order else 99))

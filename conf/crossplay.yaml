@@ -21,13 +21,25 @@ agents:
   - {name: PPO_BC, policy: ppo_bc}
   - {name: Bayes-Nash, kind: bayes_nash, types: [ppo_sp, ppo_noop0.75]}         # without human data
   - {name: Bayes-Nash_human, kind: bayes_nash, types: [ppo_bc, ppo_noop0.75]}   # with human data
+  # The partner-population stages' agents (cramped_room only: elsewhere their cells stay blank).
+  - {name: FCP, policy: fcp}
+  - name: Bayes-Nash_population  # conf/types/population.yaml's types: no human data
+    kind: bayes_nash
+    types:
+      - ppo_sp
+      - ppo_noop0.75
+      - {name: skill_start, robot: br_ppo_sp_at0, human: ppo_sp_at0}
+      - {name: skill_middle, robot: br_ppo_sp_at600k, human: ppo_sp_at600k}
+      - {name: onion_fetcher, robot: br_ppo_bias_onion_fetcher, human: ppo_bias_onion_fetcher}
+      - {name: dish_fetcher, robot: br_ppo_bias_dish_fetcher, human: ppo_bias_dish_fetcher}
+      - {name: server, robot: br_ppo_bias_server, human: ppo_bias_server}
+      - {name: no_potting, robot: br_ppo_bias_no_potting, human: ppo_bias_no_potting}
 extra_partners:
   - {name: random, policy: random}
   - {name: stay, policy: stay}
 seeds: [0, 1, 2, 3, 4]
-# 20 episodes of 400 steps per cell, 10 in each seat, over 11 x 13 = 143 cells. Measured per cell:
-# about 21 CPU s with one Bayes-Nash player (40 cells), 46 with two (4), 1 without (99): about
-# 1,100 CPU s in all, some 10 minutes on 2 free cores.
+# 20 episodes of 400 steps per cell, 10 in each seat, over 13 x 15 = 195 cells (the time of the
+# last run is in benchmarks/results/crossplay_cramped_room.json).
 episodes_per_seed: 4
 # Episode seed s plays the models of training seed s; where those are not shipped, the cell is blank,
 # naming the missing files. fallback_model_seed=0 plays seed 0's instead (and the table says so).

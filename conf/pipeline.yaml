@@ -53,6 +53,9 @@ population:
     - {name: ppo_bias_dish_fetcher, members: [ppo_bias_dish_fetcher]}
     - {name: ppo_bias_server, members: [ppo_bias_server]}
     - {name: ppo_bias_no_potting, members: [ppo_bias_no_potting]}
+    # Clusters: one robot for a family, the types of conf/types/population_mixture.yaml
+    - {name: skills, members: [ppo_sp_at0, ppo_sp_at600k, ppo_sp]}
+    - {name: biased, members: [ppo_bias_onion_fetcher, ppo_bias_dish_fetcher, ppo_bias_server, ppo_bias_no_potting]}
   cpus_per_member: 1.0            # biased and best-response learners two at a time on 2 cores
 
 hydra:

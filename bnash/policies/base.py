@@ -139,3 +139,37 @@ class NoopPartner(Policy):
 
     def observe(self, state: BatchState, joint_actions: np.ndarray, seat: int) -> None:
         self.base.observe(state, joint_actions, seat)
+
+
+class MixturePolicy(Policy):
+    """Each step, one of ``members`` with equal probability: the action distribution is their mean.
+
+    As a type's human model it scores a partner by the mixture of its members' distributions (the
+    HMM's emission), and its rollouts draw each step from that mixture: a population of partners
+    as one type, against one type per member.
+    """
+
+    def __init__(self, members: list[Policy], name: str | None = None) -> None:
+        if not members:
+            raise ValueError("a mixture needs at least one member")
+        layouts = {m.layout_name for m in members if m.layout_name is not None}
+        if len(layouts) > 1:
+            raise ValueError(f"a mixture's members were trained for different layouts: {sorted(layouts)}")
+        missing = [m.name for m in members if not m.has_action_probs]
+        if missing:
+            raise ValueError(f"mixture members {missing} define no action_probs, which a mixture averages")
+        self.members = list(members)
+        self.name = name or "mixture(" + ",".join(m.name for m in members) + ")"
+        self.layout_name = next(iter(layouts), None)
+        self.history_free = all(m.history_free for m in members)
+
+    def reset(self) -> None:
+        for member in self.members:
+            member.reset()
+
+    def action_probs(self, state: BatchState, seat: int) -> np.ndarray:
+        return np.mean([m.action_probs(state, seat) for m in self.members], axis=0)
+
+    def observe(self, state: BatchState, joint_actions: np.ndarray, seat: int) -> None:
+        for member in self.members:
+            member.observe(state, joint_actions, seat)

@@ -9,6 +9,8 @@ A policy spec is one of:
 - a baseline: ``random``, ``stay``;
 - a noop wrapper: ``noop(<spec>,<p>)``, e.g. ``noop(ppo_sp,0.75)``, the partner PPO_noop^p
   trains with;
+- a mixture: ``mixture(<spec>,<spec>,...)``, each step one member with equal probability (a
+  population as one type's human model), e.g. ``mixture(ppo_sp_at0,ppo_sp_at600k,ppo_sp)``;
 - the path of a policy file (``.pt``);
 - an import path ``package.module.ClassName`` of a user's :class:`~bnash.policies.base.Policy`
   subclass, constructed with no arguments (or with ``layout=...`` if it accepts it).
@@ -23,12 +25,13 @@ from pathlib import Path
 from typing import Any
 
 from bnash.policies.artifact import load_policy
-from bnash.policies.base import NoopPartner, Policy, StayPolicy, UniformRandomPolicy
+from bnash.policies.base import MixturePolicy, NoopPartner, Policy, StayPolicy, UniformRandomPolicy
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"  # the shipped models, one folder per layout
 SHIPPED_NAMES = ("ppo_sp", "ppo_noop0", "ppo_noop0.25", "ppo_noop0.5", "ppo_noop0.75", "ppo_noop1", "bc", "h_proxy", "ppo_bc")
 BASELINES = ("random", "stay")
 NOOP_SPEC = re.compile(r"^noop\((?P<base>.+),\s*(?P<p>[0-9.]+)\)$")
+MIXTURE_SPEC = re.compile(r"^mixture\((?P<members>.+)\)$")
 SHIPPED_NOOP = re.compile(r"^ppo_noop(?P<p>[0-9.]+)$")
 # The partner-population stages' models (bnash/population_stages.py), named by seed as the others.
 POPULATION_MODEL = re.compile(r"^(fcp|ppo_sp_at\d+k?|ppo_bias_\w+|br_\w+)$")
@@ -69,6 +72,10 @@ def resolve_policy(spec: str, layout: str, seed: int = 0, models_dir: str | Path
     if noop:
         p = float(noop["p"])
         return NoopPartner(resolve_policy(noop["base"], layout, seed, models_dir), p, name=f"noop({noop['base']},{p:g})")
+    mixture = MIXTURE_SPEC.match(spec)
+    if mixture:
+        members = [resolve_policy(m, layout, seed, models_dir) for m in split_top_level(mixture["members"])]
+        return MixturePolicy(members, name=spec)
     if is_model_name(spec):
         path = shipped_path(spec, layout, seed, models_dir)
         if not path.is_file():
@@ -89,8 +96,23 @@ def resolve_policy(spec: str, layout: str, seed: int = 0, models_dir: str | Path
     raise UnknownPolicyError(
         f"unknown policy {spec!r}; give a shipped model ({', '.join(SHIPPED_NAMES)}; fcp, ppo_sp_at<steps>,"
         f" ppo_bias_<bias>, br_<cluster>), a baseline"
-        f" ({', '.join(BASELINES)}), noop(<policy>,<p>), a .pt policy file, or a package.module.ClassName"
+        f" ({', '.join(BASELINES)}), noop(<policy>,<p>), mixture(<policy>,...), a .pt policy file, or a"
+        f" package.module.ClassName"
     )
+
+
+def split_top_level(text: str) -> list[str]:
+    """``text`` split at the commas outside parentheses: ``"a,noop(b,0.5)"`` -> ``["a", "noop(b,0.5)"]``."""
+    parts, depth, start = [], 0, 0
+    for i, char in enumerate(text):
+        depth += {"(": 1, ")": -1}.get(char, 0)
+        if char == "," and depth == 0:
+            parts.append(text[start:i].strip())
+            start = i + 1
+    parts.append(text[start:].strip())
+    if any(not part for part in parts):
+        raise UnknownPolicyError(f"a list of policy specs has an empty entry: {text!r}")
+    return parts
 
 
 def _maybe_unstuck(policy: Policy) -> Policy:

@@ -1,8 +1,9 @@
 # @package _global_
-# Sweep the type set: the paper's pairs, and larger sets with more noop rates, against both
-# partners: 4 x 2 = 8 jobs of 5 seeds x 40 episodes (200 episodes a job). Size: 36.6 min on 2 free
-# cores, measured (benchmarks/results/sweeps/types/; about 2.7 CPU seconds per 400-step episode
-# with two jobs at once, 2 or 4 types alike).
+# Sweep the type set (the configs of conf/types/) against both partners: the paper's pairs, larger
+# sets with more noop rates, and the partner-population sets (one type per member, one mixture type
+# per family, and the population plus PPO_BC): 7 x 2 = 14 jobs of 5 seeds x 40 episodes (200 episodes
+# a job). The population sets need cramped_room's population models (bnash pipeline
+# population.enabled=true; shipped for seeds 0-4). Size: see benchmarks/results/sweeps/types/.
 defaults:
   - override /hydra/launcher: bnash_ray
   - override /hydra/sweeper: bnash_basic  # composes once per choice of config groups, not per job, before the first
@@ -11,7 +12,7 @@ hydra:
   mode: MULTIRUN
   sweeper:
     params:
-      agent.types: "[ppo_sp,ppo_noop0.75],[ppo_sp,ppo_noop0.25,ppo_noop0.5,ppo_noop0.75],[ppo_bc,ppo_noop0.75],[ppo_bc,ppo_sp,ppo_noop0.5,ppo_noop0.75]"
+      +types: paper,paper_noop_rates,human_data,human_data_noop_rates,population,population_mixture,population_human_data
       partner.policy: ppo_sp,h_proxy
   callbacks:
     mlflow_sweep:

@@ -13,8 +13,9 @@ from bnash.env.encoding import num_features
 from bnash.env.layouts import load_layout
 from bnash.env.state import start_state
 from bnash.policies.artifact import EncodingSpec, PolicyArtifactError, load_policy, save_policy
-from bnash.policies.base import NoopPartner, StayPolicy, UniformRandomPolicy, sample_actions
+from bnash.policies.base import MixturePolicy, NoopPartner, StayPolicy, UniformRandomPolicy, sample_actions
 from bnash.policies.nets import NetSpec, PolicyNet
+from bnash.policies.registry import resolve_policy
 
 LAYOUT = load_layout("cramped_room")
 
@@ -47,6 +48,30 @@ def test_noop_partner_takes_stay_at_rate_p(noop_prob: float) -> None:
 def test_noop_rate_outside_0_1_raises() -> None:
     with pytest.raises(ValueError, match=r"noop_prob must be in \[0, 1\], got 1.2"):
         NoopPartner(StayPolicy(), 1.2)
+
+
+def test_a_mixture_plays_each_member_equally_and_scores_by_their_mean() -> None:
+    mixture = resolve_policy("mixture(stay, noop(random,0.5))", "cramped_room")
+    assert isinstance(mixture, MixturePolicy) and mixture.history_free and len(mixture.members) == 2
+    state = start_state(LAYOUT, 20000)
+    stay_share = 0.5 + 0.5 * (0.5 + 0.5 / C.NUM_ACTIONS)  # half the steps STAY, half noop(random, 0.5)
+    np.testing.assert_allclose(mixture.action_probs(state, 1)[0, C.STAY], stay_share)
+    actions = mixture.act(state, 1, np.random.default_rng(0))
+    assert abs((actions == C.STAY).mean() - stay_share) <= 4 * np.sqrt(stay_share * (1 - stay_share) / actions.size)
+    shipped = resolve_policy("mixture(ppo_sp_at0,ppo_sp)", "cramped_room")
+    members = [resolve_policy(m, "cramped_room") for m in ("ppo_sp_at0", "ppo_sp")]
+    np.testing.assert_allclose(shipped.action_probs(state, 0)[:3],
+                               np.mean([m.action_probs(state, 0)[:3] for m in members], axis=0))
+
+
+def test_a_mixture_refuses_members_of_two_layouts_and_empty_entries(policy_file: Path) -> None:
+    ring = PolicyNet(NetSpec("features", (num_features(load_layout("coordination_ring")),), hidden=(16, 16)))
+    other = load_policy(save_policy(policy_file.parent / "ring.pt", ring, EncodingSpec("features", "coordination_ring"),
+                                    name="ring", kind="test"))
+    with pytest.raises(ValueError, match=r"different layouts: \['coordination_ring', 'cramped_room'\]"):
+        MixturePolicy([load_policy(policy_file), other])
+    with pytest.raises(ValueError, match="empty entry"):
+        resolve_policy("mixture(ppo_sp,,stay)", "cramped_room")
 
 
 def test_artifact_round_trip_gives_identical_outputs(policy_file: Path) -> None:

@@ -11,6 +11,7 @@ from hydra.core.global_hydra import GlobalHydra
 from omegaconf import OmegaConf
 
 from bnash import config
+from bnash.bayes_nash.type_set import TypeSpec, load_types
 from bnash.cli import CONF_DIR
 from bnash.pipeline import stage_configs, stages_to_run
 from bnash.players import shipped_names
@@ -36,6 +37,18 @@ def test_the_type_sets_compose_and_name_the_models_they_need() -> None:
     needed = shipped_names(cfg.agent)
     assert {"br_ppo_bias_server", "ppo_bias_server", "ppo_sp_at600k", "bc", "ppo_bc"} <= set(needed)
     assert _compose("evaluate", ["+types=paper"]).agent.types == ["ppo_sp", "ppo_noop0.75"]  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("type_set", sorted(p.stem for p in (Path(CONF_DIR) / "types").glob("*.yaml")))
+def test_every_type_set_loads_on_every_shipped_cramped_room_seed(type_set: str) -> None:
+    """The types sweep ranges over these files: each composes, and its types load (every model
+    shipped, every policy history-free with an action distribution) for training seeds 0-4."""
+    cfg = _compose("evaluate", [f"+types={type_set}"])
+    assert isinstance(cfg, config.EvaluateConfig)
+    specs = [t if isinstance(t, str) else TypeSpec(**t) for t in cfg.agent.types]
+    for seed in range(5):
+        types = load_types(specs, "cramped_room", seed)
+        assert [t.name for t in types] == [s if isinstance(s, str) else s.name for s in specs]
 
 
 def test_population_models_resolve_by_seed_like_the_shipped_ones() -> None:
