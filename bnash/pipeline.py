@@ -197,13 +197,18 @@ STAGE_TIMES = "stage_times.json"  # per seed, in run_root/<layout>/seed<s>/: wal
 
 
 def _record_stage_time(cfg: PipelineConfig, seed: int, stage: str, seconds: float, resumed: bool) -> None:
-    """Add one stage's wall-clock time to the seed's ``stage_times.json`` (a resumed stage's time is
-    only its last part, and says so)."""
+    """Add one run of a stage to the seed's ``stage_times.json``. A stage that runs again (resumed
+    after a stop, or to train members added since) keeps its earlier runs: ``runs`` lists each run's
+    seconds, whether it resumed and when it finished, and ``seconds`` is their sum."""
     path = Path(cfg.run_root) / load_layout(cfg.layout).name / f"seed{seed}" / STAGE_TIMES
     path.parent.mkdir(parents=True, exist_ok=True)
     times = json.loads(path.read_text()) if path.is_file() else {}
-    times[stage] = {"seconds": round(seconds, 1), "resumed": resumed,
-                    "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    earlier = times.get(stage)
+    runs = (earlier.get("runs") or [{k: earlier[k] for k in ("seconds", "resumed", "finished")}]) if earlier else []
+    runs.append({"seconds": round(seconds, 1), "resumed": resumed,
+                 "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+    times[stage] = {"seconds": round(sum(r["seconds"] for r in runs), 1), "resumed": resumed,
+                    "finished": runs[-1]["finished"], "runs": runs}
     path.write_text(json.dumps(times, indent=1))
 
 
