@@ -51,9 +51,9 @@ from bnash.bayes_nash.planner import (
     LeafValue,
     PlanSettings,
     TypeSelection,
+    TypeStacks,
     decide,
     decide_batch,
-    stack_pairs,
 )
 from bnash.bayes_nash.type_set import PartnerType
 from bnash.env.state import BatchState
@@ -215,7 +215,7 @@ class BayesNashAgent(Policy):
             solver="best_response" if settings.ablation == "best_response" else "nash",
         )
         self._pairs = [(t.robot, t.human) for t in self.types]
-        self._stack = stack_pairs(self._pairs)  # batched planning: every (type, role) in one pass
+        self._stacks = TypeStacks.of(self._pairs)  # batched planning: every (type, role) of a step in one pass
         self._true = names.index(settings.true_type) if settings.true_type in names else None
         self.hmm = TypeHMM(prior=tuple(prior), stay_prob=settings.stay_prob, floor=settings.floor)
         self.layout_name = layout_name
@@ -352,8 +352,8 @@ class BayesNashAgent(Policy):
         if self.settings.planning == Planning.per_game:  # the first waves' numbers, bit for bit
             probs = np.stack([t.human.action_probs(state, human_seat) for t in self.types], axis=1)  # (B, T, 6)
         else:  # every type's human model in one pass
-            probs = np.stack(self._stack.action_probs([(2 * theta + 1, state, human_seat)
-                                                       for theta in range(len(self.types))]), axis=1)
+            probs = np.stack(self._stacks.policies.action_probs([(2 * theta + 1, state, human_seat)
+                                                                 for theta in range(len(self.types))]), axis=1)
         self._tracker().update(probs, np.asarray(joint_actions)[:, human_seat].astype(np.int64))
 
     def diagnostics(self, game: int = 0) -> dict[str, Any]:
@@ -423,7 +423,7 @@ def act_together(agents: Sequence[BayesNashAgent], states: Sequence[BatchState],
         steps_left = first.horizon_steps - batch.timestep.astype(np.int64)
         decisions = decide_batch(batch, int(seats[members[0][0]]), first._pairs, beliefs, first.plan_settings,
                                  [s for s in streams if s is not None], steps_left, first.settings.type_selection,
-                                 first._stack)
+                                 first._stacks)
         seconds_each = (time.perf_counter() - start) / len(decisions)
         done = 0
         for a, need in members:

@@ -279,15 +279,27 @@ def systematic_types_batch(weights: np.ndarray, k: int, offsets: np.ndarray) -> 
     return np.minimum(index, weights.shape[1] - 1).astype(np.int64)
 
 
-def stack_pairs(pairs: Sequence[tuple[Policy, Policy]]) -> StackedPolicies:
-    """The types' policies in one :class:`~bnash.policies.stacked.StackedPolicies`: type θ's robot
-    is index ``2θ``, its human ``2θ + 1``."""
-    return StackedPolicies([policy for pair in pairs for policy in pair], critics=range(0, 2 * len(pairs), 2))
+@dataclass(frozen=True)
+class TypeStacks:
+    """The types' policies stacked for the batched planner (:mod:`bnash.policies.stacked`).
+
+    ``policies`` holds type θ's robot at index 2θ and its human at 2θ + 1: a rollout step is one
+    pass over the types in use. ``critics[θ]`` holds type θ's robot alone, for its critic (a value
+    pass runs every slot of its stack, so one type per stack keeps it to the types asked).
+    """
+
+    policies: StackedPolicies
+    critics: tuple[StackedPolicies, ...]
+
+    @staticmethod
+    def of(pairs: Sequence[tuple[Policy, Policy]]) -> TypeStacks:
+        return TypeStacks(StackedPolicies([policy for pair in pairs for policy in pair], critics=[]),
+                          tuple(StackedPolicies([robot], critics=[0]) for robot, _ in pairs))
 
 
 def sample_joint_sequences_batch(
     state: BatchState, robot_seat: int, pairs: Sequence[tuple[Policy, Policy]], sequence_types: np.ndarray,
-    uniforms: np.ndarray, stack: StackedPolicies | None = None,
+    uniforms: np.ndarray, stacks: TypeStacks | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`sample_joint_sequences` from each of the n games of ``state`` at once: at each step
     one forward pass for every (type, role) over every game's rollouts of that type.
@@ -296,7 +308,7 @@ def sample_joint_sequences_batch(
         sequence_types: ``(n, k)`` the type of each game's k rollouts.
         uniforms: ``(n, H, 2, k)`` game b's uniform for rollout m at step t, robot (0) and human (1):
             the inverse-CDF draws (:func:`bnash.policies.base.actions_from_uniforms`).
-        stack: ``pairs``' policies stacked (:func:`stack_pairs`); built here if not given.
+        stacks: ``pairs``' policies stacked (:class:`TypeStacks`); built here if not given.
 
     Returns:
         Robot and human sequences, ``(n, k, H)`` each.
@@ -314,12 +326,12 @@ def sample_joint_sequences_batch(
     everyone = slice(None)  # one type for every rollout: no gather and scatter
     groups = [(int(thetas[0]), everyone)] if len(thetas) == 1 else [
         (int(theta), np.flatnonzero(flat_types == theta)) for theta in thetas]
-    stack = stack_pairs(pairs) if stack is None else stack
+    stacks = TypeStacks.of(pairs) if stacks is None else stacks
     for t in range(horizon):
         subs = [(rows, games if rows is everyone else games.select(rows)) for _, rows in groups]
         requests = [(2 * theta + role, sub, seat) for (theta, _), (_, sub) in zip(groups, subs, strict=True)
                     for role, seat in ((0, robot_seat), (1, human_seat))]
-        actions = stack.draw(requests, [u[t, role, rows] for rows, _ in subs for role in (0, 1)])
+        actions = stacks.policies.draw(requests, [u[t, role, rows] for rows, _ in subs for role in (0, 1)])
         for g, (rows, _) in enumerate(subs):
             robot_seq[rows, t], human_seq[rows, t] = actions[2 * g], actions[2 * g + 1]
         joint[:, robot_seat], joint[:, human_seat] = robot_seq[:, t], human_seq[:, t]
@@ -344,28 +356,23 @@ def payoff_matrices_batch(
 
 
 def leaf_values_batch(end_states: BatchState, robot_seat: int, critics: Sequence[Policy], weights: np.ndarray,
-                      stack: StackedPolicies | None = None) -> np.ndarray:
+                      stacks: Sequence[StackedPolicies] | None = None) -> np.ndarray:
     """:func:`leaf_values` for n games: ``(n * m,)``, the ``m = end_states.num_games / n`` end
-    states of game b weighted by its row ``weights[b]`` ``(n, T)``; one critic pass for every type
-    over every game that weighs it (``stack``: the types' policies of :func:`stack_pairs`, type θ's
-    critic its robot at index 2θ; built from ``critics`` if not given)."""
+    states of game b weighted by its row ``weights[b]`` ``(n, T)``; one critic pass per type over
+    every game that weighs it (``stacks[θ]``: type θ's critic stack of :class:`TypeStacks`, built
+    from ``critics`` if not given)."""
     n = weights.shape[0]
     per_game = end_states.num_games // n
-    if stack is None:
-        stack = StackedPolicies([policy for critic in critics for policy in (critic, critic)], range(0, 2 * len(critics), 2))
-    requests, blocks = [], []
-    for theta in range(len(critics)):
+    stacks = [StackedPolicies([critic], critics=[0]) for critic in critics] if stacks is None else stacks
+    values = np.zeros(end_states.num_games)
+    for theta, stack in enumerate(stacks):
         games = np.flatnonzero(weights[:, theta] > 0)
         if games.size == n:
-            requests.append((2 * theta, end_states, robot_seat))
-            blocks.append((slice(None), np.repeat(weights[:, theta], per_game)))
+            values += np.repeat(weights[:, theta], per_game) * stack.values([(0, end_states, robot_seat)])[0]
         elif games.size:
             rows = (games[:, None] * per_game + np.arange(per_game)).reshape(-1)
-            requests.append((2 * theta, end_states.select(rows), robot_seat))
-            blocks.append((rows, np.repeat(weights[games, theta], per_game)))
-    values = np.zeros(end_states.num_games)
-    for (rows, weight), value in zip(blocks, stack.values(requests), strict=True):
-        values[rows] += weight * value
+            values[rows] += np.repeat(weights[games, theta], per_game) * stack.values(
+                [(0, end_states.select(rows), robot_seat)])[0]
     return values
 
 
@@ -415,7 +422,7 @@ def decide_batch(
     rngs: Sequence[np.random.Generator],
     steps_left: np.ndarray,
     type_selection: str = "argmax",
-    stack: StackedPolicies | None = None,
+    stacks: TypeStacks | None = None,
 ) -> list[Decision]:
     """:func:`decide` for every game of ``state`` in one call (see the module docstring).
 
@@ -429,8 +436,8 @@ def decide_batch(
         beliefs: ``(n, T)`` each game's belief over the types.
         rngs: n generators, game b's stream ``rngs[b]``.
         steps_left: ``(n,)`` steps until each game's episode ends.
-        stack: ``pairs``' policies stacked (:func:`stack_pairs`), so a rollout step is one forward
-            pass; built here if not given (a caller that plans often keeps one).
+        stacks: ``pairs``' policies stacked (:class:`TypeStacks`), so a rollout step is one forward
+            pass per type in use; built here if not given (a caller that plans often keeps them).
 
     Returns:
         n decisions, in the order of the games.
@@ -441,14 +448,14 @@ def decide_batch(
     if beliefs.shape != (n, len(pairs)) or steps.shape != (n,) or len(rngs) != n:
         raise ValueError(f"decide_batch: {n} games need beliefs ({n}, {len(pairs)}), {n} steps_left and {n} generators;"
                          f" got {beliefs.shape}, {steps.shape[0]} and {len(rngs)}")
-    stack = stack_pairs(pairs) if stack is None else stack
+    stacks = TypeStacks.of(pairs) if stacks is None else stacks
     horizons = np.maximum(1, np.minimum(settings.horizon, steps))
     out: list[Decision | None] = [None] * n
     for horizon in np.unique(horizons):
         games = np.flatnonzero(horizons == horizon)
         sub = state if games.size == n else state.select(games)
         decisions = _decide_same_horizon(sub, robot_seat, pairs, beliefs[games], settings, [rngs[int(g)] for g in games],
-                                         steps[games], int(horizon), type_selection, stack)
+                                         steps[games], int(horizon), type_selection, stacks)
         for g, decision in zip(games, decisions, strict=True):
             out[g] = decision
     return [d for d in out if d is not None]
@@ -457,7 +464,7 @@ def decide_batch(
 def _decide_same_horizon(
     state: BatchState, robot_seat: int, pairs: Sequence[tuple[Policy, Policy]], beliefs: np.ndarray,
     s: PlanSettings, rngs: Sequence[np.random.Generator], steps_left: np.ndarray, horizon: int, type_selection: str,
-    stack: StackedPolicies,
+    stacks: TypeStacks,
 ) -> list[Decision]:
     """:func:`decide_batch` for n games that all plan ``horizon`` steps."""
     n, k, num_types = state.num_games, s.k, len(pairs)
@@ -471,11 +478,12 @@ def _decide_same_horizon(
         weights = beliefs / beliefs.sum(axis=1, keepdims=True)
         sequence_types = systematic_types_batch(weights, k, offsets)
     uniforms = draws[:, _EXTRA_UNIFORMS:].reshape(n, horizon, 2, k)
-    robot_seq, human_seq = sample_joint_sequences_batch(state, robot_seat, pairs, sequence_types, uniforms, stack)
+    robot_seq, human_seq = sample_joint_sequences_batch(state, robot_seat, pairs, sequence_types, uniforms, stacks)
     A, B, end_states = payoff_matrices_batch(state, robot_seat, robot_seq, human_seq)
     leafy = steps_left > horizon
     if s.leaf_value == "critic" and leafy.any():
-        values = leaf_values_batch(end_states, robot_seat, [p[0] for p in pairs], weights * leafy[:, None], stack)
+        values = leaf_values_batch(end_states, robot_seat, [p[0] for p in pairs], weights * leafy[:, None],
+                                   stacks.critics)
         leaf = (s.leaf_scale * s.leaf_discount**horizon * values).reshape(A.shape)
         A, B = A + leaf, B + leaf
     stats = game_stats_batch(A, B, robot_seq)

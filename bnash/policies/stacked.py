@@ -37,12 +37,14 @@ from bnash.policies.base import NoopPartner, Policy, actions_from_uniforms
 
 Request = tuple[int, BatchState, int]  # (policy index, state, seat)
 
-# Every pass runs all of a group's slots, each block padded to a multiple of 8 rows. The CPU kernels
-# of a batched product pick their path by its shape, and some paths sum in another order: measured
-# here, a row's output changed with the block's length below 7 rows and at every odd length in a
-# 6-wide head, and with the number of blocks (one against two) in the 1-wide value head. With the
-# shape fixed this way a row's output does not depend on the other rows, so a game's plan does not
-# depend on the other games of its batch (tests/unit/test_bayes_nash_batch.py).
+# Each block is padded to a multiple of 8 rows, and a value-head pass runs all of its group's slots.
+# The CPU kernels of a batched product pick their path by its shape, and some paths sum in another
+# order: measured here, a row's output changed with the block's length below 7 rows and at every
+# odd length in a 6-wide head, and with the number of blocks (one against two) in the 1-wide value
+# head, but not with the number of blocks in the policy heads (1 to 4 alike, 8 to 400 rows). So a
+# policy-head pass runs only the slots asked (no pass computes a type no game plans with), and a
+# row's output does not depend on the other rows: a game's plan does not depend on the other games
+# of its batch (tests/unit/test_stacked_policies.py, tests/unit/test_bayes_nash_batch.py).
 _ROW_BLOCK = 8
 
 
@@ -63,6 +65,7 @@ class _Group:
     def __init__(self, cores: list[TorchPolicy], head: str) -> None:
         self.observer = cores[0].observer  # every core of a group encodes alike: any one's observer serves
         self.num_slots = len(cores)
+        self.head = head
         layers = [core.net._layers(head) for core in cores]
         self.ops: list[tuple[torch.Tensor, torch.Tensor] | None] = []  # None: tanh
         for position, first in enumerate(layers[0]):
@@ -76,17 +79,30 @@ class _Group:
 
     def forward(self, slots: list[int], obs: list[np.ndarray]) -> np.ndarray:
         """``(num_slots, rows, out)`` float64: in block ``slots[i]``, that slot's output on its
-        observations ``obs[i]`` ``(rows_i, in)``; every slot runs (those not asked on zero rows), the
-        blocks padded to the longest, rounded up to :data:`_ROW_BLOCK`; one pass."""
+        observations ``obs[i]`` ``(rows_i, in)`` (for the ``"pi"`` head its softmax, the action
+        distribution), the blocks padded to the longest, rounded up to :data:`_ROW_BLOCK`; one
+        pass, of the slots asked (``"pi"``) or of every slot (``"vf"``, those not asked on zero rows)."""
         rows = -(-max(len(o) for o in obs) // _ROW_BLOCK) * _ROW_BLOCK
-        x = np.zeros((self.num_slots, rows, obs[0].shape[1]), dtype=np.float32)
+        run = sorted(slots) if self.head == "pi" else list(range(self.num_slots))
+        x = np.zeros((len(run), rows, obs[0].shape[1]), dtype=np.float32)
         for slot, o in zip(slots, obs, strict=True):
-            x[slot, : len(o)] = o
+            x[run.index(slot), : len(o)] = o
+        index = None if len(run) == self.num_slots else torch.as_tensor(run)
         with torch.inference_mode():
             h = torch.from_numpy(x)
             for op in self.ops:
-                h = torch.tanh(h) if op is None else torch.baddbmm(op[1], h, op[0])
-            return h.double().numpy()
+                if op is None:
+                    h = torch.tanh(h)
+                else:
+                    weights, biases = op if index is None else (op[0][index], op[1][index])
+                    h = torch.baddbmm(biases, h, weights)
+            h = h.double()  # the distribution in float64, as TorchPolicy.action_probs computes it
+            out = (torch.softmax(h, dim=-1) if self.head == "pi" else h).numpy()
+        if index is None:
+            return out
+        full = np.zeros((self.num_slots, *out.shape[1:]))
+        full[run] = out
+        return full
 
 
 def _core(policy: Policy | None, head: str) -> tuple[TorchPolicy, float] | None:
@@ -219,9 +235,7 @@ class StackedPolicies:
         """The requests asked on their own, and each pass's ``(B, rows, 6)`` distributions with its requests."""
         alone, passes = self._pi.passes(requests)
         out = []
-        for logits, rs in passes:
-            z = np.exp(logits - logits.max(axis=2, keepdims=True))  # in float64, as TorchPolicy.action_probs
-            probs = z / z.sum(axis=2, keepdims=True)
+        for probs, rs in passes:
             noop = np.zeros(len(probs))
             for r in rs:
                 member = self._pi.members[requests[r][0]]

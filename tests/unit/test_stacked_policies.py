@@ -65,6 +65,8 @@ def test_a_rows_output_does_not_depend_on_the_other_rows(policies: list[Policy])
         np.testing.assert_array_equal(got[0][0], alone[0])
         np.testing.assert_array_equal(got[2][0], alone[2])
         assert stack.values([(2, other, 0), (0, block, 0)])[1][0] == alone_value
+        pair = stack.action_probs([(3, other, 1), (2, block, 0)])  # a pass of two of the four slots
+        np.testing.assert_array_equal(pair[1][0], alone[2])
 
 
 def test_draw_is_the_inverse_cdf_draw_of_the_stacked_distributions(policies: list[Policy]) -> None:
