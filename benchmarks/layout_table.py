@@ -163,7 +163,8 @@ def markdown(tables: dict[str, dict[str, Any]], anchors: dict[str, Any]) -> str:
              " bnash's mean over the mean of Carroll et al.'s orders. The clones play with the 2019 unstuck rule.", ""]
     for layout, table in tables.items():
         info = table["run_info"]
-        planning = info.get("bayes_nash", {}).get("planning", "per_game")
+        # Runs from before the resolved settings were recorded gave only the settings set, and planned per game by default.
+        planning = info.get("bayes_nash_resolved", info.get("bayes_nash", {})).get("planning", "per_game")
         lines += [f"## {layout}", "",
                   f"{len(info['seeds'])} training seeds, {info['episodes_per_seed']} episodes a seed and pairing"
                   f" (half in each seat); Bayes-Nash planning `{planning}`; experiment commit"

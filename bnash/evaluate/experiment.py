@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from bnash import tracking
+from bnash.bayes_nash.agent import BayesNashSettings
 from bnash.config import ExperimentConfig, PlayerConfig
 from bnash.env.layouts import load_layout
 from bnash.evaluate.claims import PAPER_CLAIMS, claim_tests, relative_gains
@@ -168,6 +169,8 @@ def write_report(cfg: ExperimentConfig, layout: str, results: Results, rows: lis
         "wall_clock_s": round(wall_clock_s, 1), "seeds": list(cfg.seeds), "model_seeds_used": seeds_used,
         "episodes_per_seed": cfg.episodes_per_seed, "layout": layout, "git_commit": tracking.git_commit(),
         "bayes_nash": cfg.bayes_nash.given(), "claim_tests": tests,
+        # Every setting as the agents ran it, defaults included (a default can change: planning did).
+        "bayes_nash_resolved": dataclasses.asdict(cfg.bayes_nash.apply(BayesNashSettings())),
     }, indent=2))
     return f"{table}\n\nPaper's claims:\n{claims}"
 

@@ -38,6 +38,10 @@ def test_main_job_smoke_mode_writes_the_figure_table_and_json(tmp_path: Path, ca
             seats = entry["by_position"]
             assert set(seats) == {"agent_first", "agent_second"}
             assert entry["mean"] == pytest.approx((seats["agent_first"] + seats["agent_second"]) / 2)
+    info = json.loads((tmp_path / "out" / "run_info.json").read_text())
+    assert info["bayes_nash"] == {"k": 2, "horizon": 4}  # what experiment=smoke sets ...
+    resolved = info["bayes_nash_resolved"]  # ... and every setting as the agents ran, defaults included
+    assert (resolved["k"], resolved["horizon"], resolved["planning"], resolved["leaf_value"]) == (2, 4, "batched", "critic")
     table = (tmp_path / "out" / "results_table.md").read_text()
     assert "Episode seed s plays the models of training seed s." in table  # (one seed: no tests to show)
     assert "| exp2_h_proxy | with_human_data | Bayes-Nash |" in table and "Paper's claims" in table
