@@ -1,12 +1,8 @@
 # @package _global_
 # Sweep the game size k and the planning horizon H of the Bayes-Nash agent, with and without leaf
-# values, against both partners: 5 x 4 x 2 x 2 = 80 jobs of 5 seeds x 2 episodes (10 episodes a job,
-# one in each player position per seed). Size: measured 67.1 min on 2 cores, about 20 of them shared
-# with other jobs (benchmarks/results/sweeps/k_horizon/). One 400-step episode costs
-# about 0.08 H + 0.00014 k^2 H CPU seconds, plus 0.032 k^2 with leaf values (the critic on the k x k
-# end states): 0.5 s at k = 1, H = 5 and 12.7 s at k = 16, H = 40 with the critic, measured on the
-# shipped cramped_room models one job at a time; two jobs at once on this machine's 2 vCPUs take
-# about twice as long each (the types sweep: 2.7 CPU s per episode against 1.3 alone).
+# values, against both partners: 5 x 4 x 2 x 2 = 80 jobs of 5 seeds x 10 episodes (50 episodes a
+# job, 5 in each player position per seed, played as one batch of 5 games). Size: see
+# benchmarks/results/sweeps/k_horizon/ (its wall clock, on 2 cores, nothing else running).
 #   bnash evaluate +sweep=k_horizon                       (local Ray, 2 CPUs)
 #   bnash evaluate +sweep=k_horizon hydra.launcher.address=HEAD:6379   (a Ray cluster)
 defaults:
@@ -32,7 +28,7 @@ hydra:
       results_dir: null
       overwrite: false  # true: replace the results results_dir already holds (else refused)
 seeds: [0, 1, 2, 3, 4]  # episode seeds (seed s plays training seed s's models; cramped_room ships seeds 0-4)
-episodes_per_seed: 2  # per seed, half in each player position: sizes the sweep (see the top)
+episodes_per_seed: 10  # per seed, half in each player position: sizes the sweep (see the top)
 parallel: false        # each job is one Ray task; its episodes run inside it
 gif: false
 tracking:
