@@ -184,6 +184,10 @@ def paired_comparisons(rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
     out += [paired_difference(rows, a, ref) for ref in population_refs for a in population]
     if POPULATION_ROW in rows:  # what each family adds to the population's types
         out += [paired_difference(rows, POPULATION_ROW, a) for a in population[1:] if a != POPULATION_HUMAN_DATA_ROW]
+    # The population's single robots against human data, and the best new one against FCP.
+    out += [paired_difference(rows, a, "PPO_BC") for a in ("FCP", new) if a and a in rows and "PPO_BC" in rows]
+    if new and "FCP" in rows:
+        out.append(paired_difference(rows, new, "FCP"))
     return out
 
 
