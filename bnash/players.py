@@ -26,7 +26,15 @@ from bnash.bayes_nash.type_set import TypeSpec, default_type_spec, load_types
 from bnash.config import PlayerConfig, PlayerKind
 from bnash.env.constants import DEFAULT_HORIZON_STEPS
 from bnash.policies.base import Policy
-from bnash.policies.registry import NOOP_SPEC, UnknownPolicyError, is_model_name, policy_class, resolve_policy
+from bnash.policies.registry import (
+    MIXTURE_SPEC,
+    NOOP_SPEC,
+    UnknownPolicyError,
+    is_model_name,
+    policy_class,
+    resolve_policy,
+    split_top_level,
+)
 
 PLAYER_KINDS = tuple(k.value for k in PlayerKind)
 
@@ -142,10 +150,13 @@ def shipped_names(cfg: PlayerConfig) -> list[str]:
         typed = [default_type_spec(t) if isinstance(t, str) else t for t in _type_specs(cfg)]
         specs = [s for t in typed for s in (t.robot, t.human)]
     names = []
-    for s in specs:
-        while (noop := NOOP_SPEC.match(s)) is not None:  # noop(<base>,<p>) needs its base
-            s = noop["base"]
-        if is_model_name(s):
+    while specs:
+        s = specs.pop().strip()
+        if (noop := NOOP_SPEC.match(s)) is not None:  # noop(<base>,<p>) needs its base
+            specs.append(noop["base"])
+        elif (mixture := MIXTURE_SPEC.match(s)) is not None:  # mixture(<spec>,...) needs every member
+            specs += split_top_level(mixture["members"])
+        elif is_model_name(s):
             names.append(s)
     return sorted(set(names))
 

@@ -155,8 +155,11 @@ def test_the_default_crossplay_config_composes_typed() -> None:
         cfg = OmegaConf.to_object(compose("crossplay"))
     assert isinstance(cfg, CrossplayConfig) and all(isinstance(p, PlayerConfig) for p in cfg.agents)
     names = [p.name for p in cfg.agents]
-    assert names[:2] == ["PPO_SP", "PPO_noop0"] and len(names) == len(set(names)) == 11
+    assert names[:2] == ["PPO_SP", "PPO_noop0"] and len(names) == len(set(names)) == 13 and "FCP" in names
     assert [p.name for p in cfg.extra_partners] == ["random", "stay"]
     bayes = {p.name: p.types for p in cfg.agents if p.kind == "bayes_nash"}
-    assert bayes == {"Bayes-Nash": ["ppo_sp", "ppo_noop0.75"], "Bayes-Nash_human": ["ppo_bc", "ppo_noop0.75"]}
+    assert bayes["Bayes-Nash"] == ["ppo_sp", "ppo_noop0.75"] and bayes["Bayes-Nash_human"] == ["ppo_bc", "ppo_noop0.75"]
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3", job_name="crossplay"):
+        population = OmegaConf.to_object(compose("evaluate", overrides=["+types=population"])).agent.types
+    assert bayes["Bayes-Nash_population"] == population  # the same types as conf/types/population.yaml
     assert (cfg.env.layout, cfg.seeds, cfg.fallback_model_seed, cfg.parallel) == ("cramped_room", [0, 1, 2, 3, 4], None, True)

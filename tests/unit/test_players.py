@@ -69,6 +69,8 @@ def test_labels_and_params_say_who_plays() -> None:
     assert set(used_settings(PlayerConfig(kind=PlayerKind.bayes_nash))) == {"name", "kind", "types", "bayes_nash"}
     assert set(used_settings(PlayerConfig(_target_="my_pkg.Lazy", params={"a": 1}))) == {"name", "_target_", "params"}
     assert shipped_names(PlayerConfig(policy="noop(ppo_sp,0.5)")) == ["ppo_sp"]
+    assert shipped_names(PlayerConfig(policy="mixture(ppo_sp_at0, noop(ppo_bias_server,0.5), stay)")) == [
+        "ppo_bias_server", "ppo_sp_at0"]  # a mixture needs every member's model
     assert shipped_names(PlayerConfig(kind=PlayerKind.bayes_nash, types=["ppo_bc", "ppo_noop0.75"])) == [
         "bc", "ppo_bc", "ppo_noop0.75", "ppo_sp"]
     assert Player(PlayerConfig(kind=PlayerKind.bayes_nash)).is_bayes_nash
