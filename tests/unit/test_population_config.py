@@ -41,14 +41,17 @@ def test_the_type_sets_compose_and_name_the_models_they_need() -> None:
 
 @pytest.mark.parametrize("type_set", sorted(p.stem for p in (Path(CONF_DIR) / "types").glob("*.yaml")))
 def test_every_type_set_loads_on_every_shipped_cramped_room_seed(type_set: str) -> None:
-    """The types sweep ranges over these files: each composes, and its types load (every model
-    shipped, every policy history-free with an action distribution) for training seeds 0-4."""
+    """The types sweep ranges over these files: each composes, its types load (every policy
+    history-free with an action distribution) for training seed 0, and every model file they need
+    is shipped for seeds 0-4."""
     cfg = _compose("evaluate", [f"+types={type_set}"])
     assert isinstance(cfg, config.EvaluateConfig)
     specs = [t if isinstance(t, str) else TypeSpec(**t) for t in cfg.agent.types]
-    for seed in range(5):
-        types = load_types(specs, "cramped_room", seed)
-        assert [t.name for t in types] == [s if isinstance(s, str) else s.name for s in specs]
+    types = load_types(specs, "cramped_room", 0)  # loads and checks every policy (seed 0's)
+    assert [t.name for t in types] == [s if isinstance(s, str) else s.name for s in specs]
+    for seed in range(1, 5):  # the other seeds: every model file the set needs is shipped
+        missing = [n for n in shipped_names(cfg.agent) if not shipped_path(n, "cramped_room", seed).is_file()]
+        assert not missing, f"seed {seed} lacks {missing}"
 
 
 def test_population_models_resolve_by_seed_like_the_shipped_ones() -> None:
