@@ -3,7 +3,7 @@
 The planner's rollouts ask, at every rollout step, each (type, role) policy for the action
 distribution of its rows: with the paper's two types that is four small passes per step, and each
 pass costs mostly its fixed per-call overhead (``decision_speed.py``: about 170 µs a call for 4 to
-40 rows, against a few µs of arithmetic). :class:`StackedPolicies` runs the MLP policies of one
+40 rows, whatever the rows). :class:`StackedPolicies` runs the MLP policies of one
 architecture as one batched matrix product per layer (``torch.baddbmm`` over the stacked weights),
 so a rollout step is one pass whatever the number of types. The types' critics, which value the
 game's end states, are stacked the same way.
@@ -50,21 +50,21 @@ _ROW_BLOCK = 8
 
 @dataclass(frozen=True)
 class _Member:
-    """Where policy i is computed: its group and slot in the stacked weights (group -1: on its own),
-    and the STAY mixture applied after the pass (0 for none)."""
+    """Where policy i is computed: its group and slot in the stacked weights (group -1: on its own)."""
 
     group: int
     slot: int
-    noop_prob: float
 
 
 class _Group:
     """One head (``"pi"`` or ``"vf"``) of MLPs of one architecture and one encoding, the weights
-    stacked per layer: ``(N, in, out)`` and ``(N, 1, out)``."""
+    stacked per layer: ``(N, in, out)`` and ``(N, 1, out)``; ``noop_probs[slot]`` is the STAY
+    mixture applied after the pass (NoopPartner's; 0 for none)."""
 
-    def __init__(self, cores: list[TorchPolicy], head: str) -> None:
+    def __init__(self, cores: list[TorchPolicy], noop_probs: list[float], head: str) -> None:
         self.observer = cores[0].observer  # every core of a group encodes alike: any one's observer serves
         self.num_slots = len(cores)
+        self.noop_probs = np.asarray(noop_probs, dtype=np.float64)
         self.head = head
         layers = [core.net._layers(head) for core in cores]
         self.ops: list[tuple[torch.Tensor, torch.Tensor] | None] = []  # None: tanh
@@ -130,27 +130,28 @@ class _StackedHead:
     """One head of every policy: the stackable ones grouped by architecture, the rest on their own."""
 
     def __init__(self, policies: Sequence[Policy | None], head: str) -> None:
-        by_signature: dict[tuple[object, ...], list[TorchPolicy]] = {}
-        placed: list[tuple[tuple[object, ...] | None, int, float]] = []
+        by_signature: dict[tuple[object, ...], list[tuple[TorchPolicy, float]]] = {}
+        placed: list[tuple[tuple[object, ...] | None, int]] = []
         for policy in policies:
             core = _core(policy, head)
             if core is None:
-                placed.append((None, -1, 0.0))
+                placed.append((None, -1))
                 continue
-            cores = by_signature.setdefault(_signature(core[0], head), [])
-            placed.append((_signature(core[0], head), len(cores), core[1]))
-            cores.append(core[0])
+            signature = _signature(core[0], head)
+            cores = by_signature.setdefault(signature, [])
+            placed.append((signature, len(cores)))
+            cores.append(core)
         signatures = list(by_signature)
-        self.groups = [_Group(by_signature[s], head) for s in signatures]
-        self.members = [_Member(-1 if s is None else signatures.index(s), slot, p) for s, slot, p in placed]
+        self.groups = [_Group([c for c, _ in by_signature[s]], [p for _, p in by_signature[s]], head) for s in signatures]
+        self.members = [_Member(-1 if s is None else signatures.index(s), slot) for s, slot in placed]
 
     def slots(self, requests: Sequence[Request], rs: list[int]) -> list[int]:
         """The blocks of requests ``rs`` in their group's output."""
         return [self.members[requests[r][0]].slot for r in rs]
 
-    def passes(self, requests: Sequence[Request]) -> tuple[list[int], list[tuple[np.ndarray, list[int]]]]:
-        """The requests asked on their own, and one ``(outputs by slot, the requests it answers)``
-        per group asked."""
+    def passes(self, requests: Sequence[Request]) -> tuple[list[int], list[tuple[int, np.ndarray, list[int]]]]:
+        """The requests asked on their own, and one ``(group, outputs by slot, the requests it
+        answers)`` per group asked."""
         alone: list[int] = []
         asked: dict[int, list[int]] = {}  # group -> its requests, in block order
         obs: dict[int, list[np.ndarray]] = {}
@@ -170,7 +171,7 @@ class _StackedHead:
             slots = self.slots(requests, rs)
             if len(set(slots)) != len(slots):
                 raise ValueError(f"StackedPolicies: a policy is asked twice in one call (slots {slots})")
-            passes.append((self.groups[g].forward(slots, obs[g]), rs))
+            passes.append((g, self.groups[g].forward(slots, obs[g]), rs))
         return alone, passes
 
 
@@ -226,7 +227,7 @@ class StackedPolicies:
         for r in alone:
             index, state, seat = requests[r]
             out[r] = self.policies[index].value(state, seat)  # type: ignore[attr-defined]
-        for values, rs in passes:
+        for _, values, rs in passes:
             for block, r in zip(self._vf.slots(requests, rs), rs, strict=True):
                 out[r] = values[block, : requests[r][1].num_games, 0]
         return [v for v in out if v is not None]
@@ -235,12 +236,9 @@ class StackedPolicies:
         """The requests asked on their own, and each pass's ``(B, rows, 6)`` distributions with its requests."""
         alone, passes = self._pi.passes(requests)
         out = []
-        for probs, rs in passes:
-            noop = np.zeros(len(probs))
-            for r in rs:
-                member = self._pi.members[requests[r][0]]
-                noop[member.slot] = member.noop_prob
-            if noop.any():  # NoopPartner's mixture (1 - p) * base + p * onehot(STAY)
+        for g, probs, rs in passes:
+            noop = self._pi.groups[g].noop_probs
+            if noop.any():  # NoopPartner's mixture (1 - p) * base + p * onehot(STAY); slots not asked are dropped
                 probs *= (1.0 - noop)[:, None, None]
                 probs[:, :, C.STAY] += noop[:, None]
             out.append((probs, rs))
