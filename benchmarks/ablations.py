@@ -255,9 +255,8 @@ def population_summary(results: dict[str, dict[str, Any]], paired_h: list[dict[s
             line["bayes_nash_population_over_fcp_ratio"] = round(r["ratio"], 3)
             line["bayes_nash_population_minus_fcp_paired"] = round(r["diff"], 2)
             line["bayes_nash_population_minus_fcp_p"] = round(r["p"], 4)
-    for label in POPULATION_ABLATIONS:
-        key = label.strip().replace("population, ", "population_").replace(" ", "_").replace(",", "")
-        line[f"bayes_nash_{key}"] = round(h.get(label.strip(), {}).get("mean", float("nan")), 2)
+    for label, type_set_name in POPULATION_ABLATIONS.items():  # keyed by the row's conf/types set
+        line[f"bayes_nash_{type_set_name}"] = round(h.get(label.strip(), {}).get("mean", float("nan")), 2)
     if "ppo_sp" in results and POPULATION_ROW in results["ppo_sp"]:
         line["bayes_nash_population_with_ppo_sp"] = round(results["ppo_sp"][POPULATION_ROW]["mean"], 2)
     return line
