@@ -59,15 +59,12 @@ FAMILY_OF = {m: f for f, members in FAMILIES.items() for m in members}
 def crossplay(seeds: list[int], episodes_per_unit: int) -> tuple[np.ndarray, np.ndarray]:
     """``(M, M)`` mean and SE across seeds of member i (agent) with member j (partner), both positions."""
     n = len(MEMBERS)
-    per_seed = np.zeros((n, n, len(seeds)))
-    pairs = list(itertools.product(range(n), range(n)))
-    for i, j in tqdm(pairs, desc="cross-play", unit="pairing"):
+    mean, stderr = np.zeros((n, n)), np.zeros((n, n))
+    for i, j in tqdm(list(itertools.product(range(n), range(n))), desc="cross-play", unit="pairing"):
         agent = Player(PlayerConfig(name=MEMBERS[i], policy=MEMBERS[i]))
         partner = Player(PlayerConfig(name=MEMBERS[j], policy=MEMBERS[j]))
-        means = evaluate_pairing(agent, partner, LAYOUT, seeds, episodes_per_unit, 400).per_seed_means()
-        per_seed[i, j] = [means[s] for s in seeds]
-    stderr = per_seed.std(axis=2, ddof=1) / np.sqrt(len(seeds)) if len(seeds) > 1 else np.zeros((n, n))
-    return per_seed.mean(axis=2), stderr
+        mean[i, j], stderr[i, j] = evaluate_pairing(agent, partner, LAYOUT, seeds, episodes_per_unit, 400).summary()
+    return mean, stderr
 
 
 def action_distributions(seeds: list[int], data_dir: str, max_states: int) -> dict[str, np.ndarray]:
