@@ -17,7 +17,7 @@ from typing import Any
 
 from hydra.core.config_store import ConfigStore
 
-from bnash.bayes_nash.agent import Ablation, BayesNashSettings, Planning
+from bnash.bayes_nash.agent import Ablation, BayesNashSettings, HumanRule, Planning
 from bnash.bayes_nash.planner import Equilibrium, LeafValue, TypeSelection
 from bnash.env.layouts import STUDY_LAYOUTS
 
@@ -367,6 +367,7 @@ class BayesNashOverrides:
     ablation: Ablation | None = None
     true_type: str | None = None
     planning: Planning | None = None
+    human_rule: HumanRule | None = None
 
     def given(self) -> dict[str, Any]:
         """The settings set, by name."""

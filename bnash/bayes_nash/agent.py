@@ -49,6 +49,7 @@ from bnash.bayes_nash.planner import (
     Decision,
     Equilibrium,
     LeafValue,
+    PartnerRule,
     PlanSettings,
     TypeSelection,
     TypeStacks,
@@ -58,6 +59,7 @@ from bnash.bayes_nash.planner import (
 from bnash.bayes_nash.type_set import PartnerType
 from bnash.env.state import BatchState
 from bnash.policies.base import Policy
+from bnash.policies.unstuck import StuckHistory, UnstuckPolicy, without_stuck
 
 
 class Ablation(StrEnum):
@@ -82,6 +84,24 @@ class Planning(StrEnum):
 PLANNINGS = tuple(p.value for p in Planning)
 
 
+class HumanRule(StrEnum):
+    """How the filter and the rollouts read a type's human model that is played with the 2019
+    unstuck rule (BC and H_proxy, :mod:`bnash.policies.unstuck`)."""
+
+    # The model's own distribution, in the filter and the rollouts. The default: a type models a human,
+    # and the unstuck rule is a device for playing clones. In the 2019 trials a human takes an action the rule would remove in
+    # 41.4% (train) and 40.6% (test) of steps (benchmarks/results/stuck_rule_trials.md): under the rule,
+    # a real human's waiting would read as impossible.
+    base = "base"
+    # As the model plays: the rule applied on the partner's observed history, in the filter's scores and
+    # in the rollouts (which go on from that history). Right when the partner is such a model, as
+    # H_proxy is in the evaluations; batched planning only.
+    played = "played"
+
+
+HUMAN_RULES = tuple(r.value for r in HumanRule)
+
+
 @dataclass
 class BayesNashSettings:
     """The agent's parameters (the Hydra schema ``agent: bayes_nash`` uses the same fields)."""
@@ -102,19 +122,23 @@ class BayesNashSettings:
     # batched: one call for the batch, each game on its own stream; per_game: the first waves' loop, kept to
     # measure against and to reproduce the numbers published before the batched planner (its draws differ).
     planning: Planning = Planning.batched
+    human_rule: HumanRule = HumanRule.base  # base: the human models' own distributions; played: with their unstuck rule
 
     def check(self) -> None:
         """Raise ValueError naming any value outside its range."""
         for name, value, allowed in (("leaf_value", self.leaf_value, LEAF_VALUES),
                                      ("type_selection", self.type_selection, TYPE_SELECTIONS),
                                      ("ablation", self.ablation, ABLATIONS),
-                                     ("planning", self.planning, PLANNINGS)):
+                                     ("planning", self.planning, PLANNINGS),
+                                     ("human_rule", self.human_rule, HUMAN_RULES)):
             if value not in allowed:
                 raise ValueError(f"{name} must be one of {list(allowed)}, got {value!r}")
         if not 0.0 <= self.leaf_discount <= 1.0:
             raise ValueError(f"leaf_discount (γ) must be in [0, 1], got {self.leaf_discount}")
         if self.leaf_scale < 0:
             raise ValueError(f"leaf_scale must be >= 0, got {self.leaf_scale}")
+        if self.human_rule == HumanRule.played and self.planning == Planning.per_game:
+            raise ValueError("human_rule=played needs planning=batched (per_game is kept as the first waves ran it)")
         if self.ablation == "oracle" and not self.true_type:
             raise ValueError("ablation=oracle needs true_type: the name of the partner's real type")
         if self.k < 1:
@@ -222,6 +246,11 @@ class BayesNashAgent(Policy):
         self.name = name
         self._games: list[_GameRecord] = []
         self._beliefs: BatchBeliefTracker | None = None
+        # human_rule=played: the rule's window of each type whose human model plays it, and the
+        # partner's observed history for each window.
+        self._rule_windows = {theta: t.human.window for theta, t in enumerate(self.types)
+                              if isinstance(t.human, UnstuckPolicy) and settings.human_rule == HumanRule.played}
+        self._partner_history: dict[int, StuckHistory] = {}
 
     def sibling(self) -> BayesNashAgent:
         """A fresh agent with the same settings that shares this one's type policies (history-free,
@@ -236,6 +265,7 @@ class BayesNashAgent(Policy):
     def reset(self) -> None:
         self._games = []
         self._beliefs = None
+        self._partner_history = {}
         for t in self.types:
             t.robot.reset()
             t.human.reset()
@@ -295,6 +325,8 @@ class BayesNashAgent(Policy):
         restarted = np.flatnonzero((last >= 0) & (timesteps <= last))
         if restarted.size:
             self._tracker().reset_games(restarted)
+            for history in self._partner_history.values():
+                history.restart(restarted)
             for b in restarted:
                 records[b] = _GameRecord(stream=records[b].stream)
         for b in np.flatnonzero((last >= 0) & (timesteps > last + 1)):
@@ -354,7 +386,28 @@ class BayesNashAgent(Policy):
         else:  # every type's human model in one pass
             probs = np.stack(self._stacks.policies.action_probs([(2 * theta + 1, state, human_seat)
                                                                  for theta in range(len(self.types))]), axis=1)
-        self._tracker().update(probs, np.asarray(joint_actions)[:, human_seat].astype(np.int64))
+        actions = np.asarray(joint_actions)[:, human_seat].astype(np.int64)
+        if self._rule_windows:
+            probs = self._as_played(probs, state, human_seat, actions)
+        self._tracker().update(probs, actions)
+
+    def _as_played(self, probs: np.ndarray, state: BatchState, human_seat: int, actions: np.ndarray) -> np.ndarray:
+        """``(B, T, 6)`` ``probs`` with each unstuck human model's rule applied on the partner's
+        history so far (as :class:`UnstuckPolicy` would play in its place); then this step is added."""
+        out = np.array(probs, dtype=np.float64)
+        rule = self._partner_rule(state.num_games)
+        removed = {w: h.removed(state, human_seat) for w, h in rule.histories.items()}
+        for theta, window in rule.windows.items():
+            out[:, theta] = without_stuck(out[:, theta], removed[window])
+        for history in rule.histories.values():
+            history.record(state, human_seat, actions)
+        return out
+
+    def _partner_rule(self, num_games: int) -> PartnerRule:
+        """The rollouts' and the filter's unstuck rule (``human_rule=played``), over this agent's games."""
+        for window in set(self._rule_windows.values()) - set(self._partner_history):
+            self._partner_history[window] = StuckHistory(window, num_games)
+        return PartnerRule(self._rule_windows, self._partner_history)
 
     def diagnostics(self, game: int = 0) -> dict[str, Any]:
         """The episode's diagnostics for one game of the batch (since its last start, see the class
@@ -410,7 +463,7 @@ def act_together(agents: Sequence[BayesNashAgent], states: Sequence[BatchState],
         need = agent._begin_step(state, rng)
         if need:
             key = (tuple(id(p) for pair in agent._pairs for p in pair), agent.plan_settings,
-                   agent.settings.type_selection, int(seats[a]), agent.horizon_steps)
+                   agent.settings.type_selection, agent.settings.human_rule, int(seats[a]), agent.horizon_steps)
             groups.setdefault(key, []).append((a, need))
     for members in groups.values():
         first = agents[members[0][0]]
@@ -418,12 +471,16 @@ def act_together(agents: Sequence[BayesNashAgent], states: Sequence[BatchState],
         picked = [states[a] if len(need) == states[a].num_games else states[a].select(np.asarray(need))
                   for a, need in members]
         batch = picked[0] if len(picked) == 1 else BatchState.concat(picked)
+        rule = None
+        if first._rule_windows:
+            rules = [agents[a]._partner_rule(states[a].num_games).select(np.asarray(need)) for a, need in members]
+            rule = rules[0] if len(rules) == 1 else PartnerRule.concat(rules)
         beliefs = np.concatenate([agents[a].planning_beliefs()[need] for a, need in members])
         streams = [agents[a]._games[b].stream for a, need in members for b in need]
         steps_left = first.horizon_steps - batch.timestep.astype(np.int64)
         decisions = decide_batch(batch, int(seats[members[0][0]]), first._pairs, beliefs, first.plan_settings,
                                  [s for s in streams if s is not None], steps_left, first.settings.type_selection,
-                                 first._stacks)
+                                 first._stacks, rule)
         seconds_each = (time.perf_counter() - start) / len(decisions)
         done = 0
         for a, need in members:

@@ -40,8 +40,9 @@ import numpy as np
 from bnash.bayes_nash.game import mixed_nash_equilibria, select_equilibrium
 from bnash.env.dynamics import rollout, step
 from bnash.env.state import BatchState
-from bnash.policies.base import Policy, sample_actions
+from bnash.policies.base import Policy, actions_from_uniforms, sample_actions
 from bnash.policies.stacked import StackedPolicies
+from bnash.policies.unstuck import StuckHistory, without_stuck
 
 
 class Equilibrium(StrEnum):
@@ -297,9 +298,31 @@ class TypeStacks:
                           tuple(StackedPolicies([robot], critics=[0]) for robot, _ in pairs))
 
 
+@dataclass(frozen=True)
+class PartnerRule:
+    """The unstuck rule in the rollouts (``human_rule=played``): the types whose human model plays
+    it, and the partner's observed history in each of the n games planned.
+
+    A rollout of such a type draws its human actions from the model as it plays, the rule applied
+    on the partner's real history and then on the rollout's own steps.
+    """
+
+    windows: dict[int, int]  # type index -> its rule's window
+    histories: dict[int, StuckHistory]  # window -> the n games' history of the partner
+
+    def select(self, games: np.ndarray) -> PartnerRule:
+        return PartnerRule(self.windows, {w: h.select(games) for w, h in self.histories.items()})
+
+    @staticmethod
+    def concat(rules: Sequence[PartnerRule]) -> PartnerRule:
+        """The games of ``rules`` (of one type set) one after the other."""
+        return PartnerRule(rules[0].windows, {w: StuckHistory.concat([r.histories[w] for r in rules])
+                                              for w in rules[0].histories})
+
+
 def sample_joint_sequences_batch(
     state: BatchState, robot_seat: int, pairs: Sequence[tuple[Policy, Policy]], sequence_types: np.ndarray,
-    uniforms: np.ndarray, stacks: TypeStacks | None = None,
+    uniforms: np.ndarray, stacks: TypeStacks | None = None, rule: PartnerRule | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`sample_joint_sequences` from each of the n games of ``state`` at once: at each step
     one forward pass for every (type, role) over every game's rollouts of that type.
@@ -309,6 +332,8 @@ def sample_joint_sequences_batch(
         uniforms: ``(n, H, 2, k)`` game b's uniform for rollout m at step t, robot (0) and human (1):
             the inverse-CDF draws (:func:`bnash.policies.base.actions_from_uniforms`).
         stacks: ``pairs``' policies stacked (:class:`TypeStacks`); built here if not given.
+        rule: the unstuck rule of the types whose human model plays it (:class:`PartnerRule`);
+            None: every human model's own distribution.
 
     Returns:
         Robot and human sequences, ``(n, k, H)`` each.
@@ -327,13 +352,28 @@ def sample_joint_sequences_batch(
     groups = [(int(thetas[0]), everyone)] if len(thetas) == 1 else [
         (int(theta), np.flatnonzero(flat_types == theta)) for theta in thetas]
     stacks = TypeStacks.of(pairs) if stacks is None else stacks
+    windows = rule.windows if rule is not None else {}
+    histories = {w: h.branch(k) for w, h in rule.histories.items()} if rule is not None else {}
     for t in range(horizon):
         subs = [(rows, games if rows is everyone else games.select(rows)) for _, rows in groups]
-        requests = [(2 * theta + role, sub, seat) for (theta, _), (_, sub) in zip(groups, subs, strict=True)
-                    for role, seat in ((0, robot_seat), (1, human_seat))]
-        actions = stacks.policies.draw(requests, [u[t, role, rows] for rows, _ in subs for role in (0, 1)])
-        for g, (rows, _) in enumerate(subs):
-            robot_seq[rows, t], human_seq[rows, t] = actions[2 * g], actions[2 * g + 1]
+        requests, draws, slots = [], [], []  # slots[r]: where request r's actions go, (rows, role)
+        ruled = []  # the human rows drawn under the rule, apart from the stacks
+        for (theta, _), (rows, sub) in zip(groups, subs, strict=True):
+            for role, seat in ((0, robot_seat), (1, human_seat)):
+                if role == 1 and theta in windows:
+                    ruled.append((theta, rows, sub))
+                    continue
+                requests.append((2 * theta + role, sub, seat))
+                draws.append(u[t, role, rows])
+                slots.append((rows, role))
+        for (rows, role), actions in zip(slots, stacks.policies.draw(requests, draws), strict=True):
+            (robot_seq if role == 0 else human_seq)[rows, t] = actions
+        removed = {w: h.removed(games, human_seat) for w, h in histories.items()}
+        for theta, rows, sub in ruled:
+            probs = without_stuck(pairs[theta][1].action_probs(sub, human_seat), removed[windows[theta]][rows])
+            human_seq[rows, t] = actions_from_uniforms(probs, u[t, 1, rows])
+        for h in histories.values():
+            h.record(games, human_seat, human_seq[:, t])
         joint[:, robot_seat], joint[:, human_seat] = robot_seq[:, t], human_seq[:, t]
         games = step(games, joint).state
     return robot_seq.reshape(n, k, horizon), human_seq.reshape(n, k, horizon)
@@ -423,6 +463,7 @@ def decide_batch(
     steps_left: np.ndarray,
     type_selection: str = "argmax",
     stacks: TypeStacks | None = None,
+    rule: PartnerRule | None = None,
 ) -> list[Decision]:
     """:func:`decide` for every game of ``state`` in one call (see the module docstring).
 
@@ -438,6 +479,8 @@ def decide_batch(
         steps_left: ``(n,)`` steps until each game's episode ends.
         stacks: ``pairs``' policies stacked (:class:`TypeStacks`), so a rollout step is one forward
             pass per type in use; built here if not given (a caller that plans often keeps them).
+        rule: the unstuck rule in the rollouts (``human_rule=played``), with the n games' partner
+            histories; None: every human model's own distribution.
 
     Returns:
         n decisions, in the order of the games.
@@ -454,8 +497,9 @@ def decide_batch(
     for horizon in np.unique(horizons):
         games = np.flatnonzero(horizons == horizon)
         sub = state if games.size == n else state.select(games)
+        sub_rule = rule if rule is None or games.size == n else rule.select(games)
         decisions = _decide_same_horizon(sub, robot_seat, pairs, beliefs[games], settings, [rngs[int(g)] for g in games],
-                                         steps[games], int(horizon), type_selection, stacks)
+                                         steps[games], int(horizon), type_selection, stacks, sub_rule)
         for g, decision in zip(games, decisions, strict=True):
             out[g] = decision
     return [d for d in out if d is not None]
@@ -464,7 +508,7 @@ def decide_batch(
 def _decide_same_horizon(
     state: BatchState, robot_seat: int, pairs: Sequence[tuple[Policy, Policy]], beliefs: np.ndarray,
     s: PlanSettings, rngs: Sequence[np.random.Generator], steps_left: np.ndarray, horizon: int, type_selection: str,
-    stacks: TypeStacks,
+    stacks: TypeStacks, rule: PartnerRule | None,
 ) -> list[Decision]:
     """:func:`decide_batch` for n games that all plan ``horizon`` steps."""
     n, k, num_types = state.num_games, s.k, len(pairs)
@@ -478,7 +522,7 @@ def _decide_same_horizon(
         weights = beliefs / beliefs.sum(axis=1, keepdims=True)
         sequence_types = systematic_types_batch(weights, k, offsets)
     uniforms = draws[:, _EXTRA_UNIFORMS:].reshape(n, horizon, 2, k)
-    robot_seq, human_seq = sample_joint_sequences_batch(state, robot_seat, pairs, sequence_types, uniforms, stacks)
+    robot_seq, human_seq = sample_joint_sequences_batch(state, robot_seat, pairs, sequence_types, uniforms, stacks, rule)
     A, B, end_states = payoff_matrices_batch(state, robot_seat, robot_seq, human_seq)
     leafy = steps_left > horizon
     if s.leaf_value == "critic" and leafy.any():

@@ -21,7 +21,7 @@ read that), and :meth:`UnstuckPolicy.unstuck_probs` is the distribution ``act`` 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -35,14 +35,98 @@ DEFAULT_STUCK_WINDOW = 3  # the 2019 ``stuck_time``: steps without a change of p
 HUMAN_MODEL_KINDS = ("bc", "h_proxy")  # kinds that play with the rule unless their file says otherwise
 
 
-@dataclass
-class _SeatHistory:
-    """The last ``window`` steps of one seat in every game: ``(window, B)`` cells, dirs, actions."""
+class StuckHistory:
+    """The last ``window`` steps of one seat in each of ``B`` games, and what the rule removes next.
 
-    cells: np.ndarray
-    dirs: np.ndarray
-    actions: np.ndarray
-    filled: int = 0  # steps recorded so far, capped at window; all games step together
+    :class:`UnstuckPolicy` keeps one per seat it plays, recording its own actions; the Bayes-Nash
+    filter keeps one for the partner it watches (``emission=played``), recording what it saw.
+    """
+
+    def __init__(self, window: int, num_games: int) -> None:
+        shape = (window, num_games)
+        self.window = window
+        self.cells = np.zeros(shape, np.int64)  # oldest row first, the newest step in the last row
+        self.dirs = np.zeros(shape, np.int64)
+        self.actions = np.zeros(shape, np.int64)
+        self.filled = np.zeros(num_games, np.int64)  # steps recorded per game since its start, capped at window
+
+    @property
+    def num_games(self) -> int:
+        return int(self.filled.shape[0])
+
+    def removed(self, state: BatchState, seat: int) -> np.ndarray:
+        """``(B, 6)`` bool, the actions the rule removes in each game's ``state`` (all False where not stuck)."""
+        self._check_batch(state)
+        cell = state.player_cell[:, seat]
+        direction = state.player_dir[:, seat]
+        stuck = ((self.cells == cell) & (self.dirs == direction)).all(axis=0) & (self.filled >= self.window)  # (B,)
+        removed = np.zeros((state.num_games, C.NUM_ACTIONS), dtype=bool)
+        for row in self.actions:  # window rows of (B,) actions
+            removed[np.arange(state.num_games), row] |= stuck
+        return removed
+
+    def record(self, state: BatchState, seat: int, actions: np.ndarray) -> None:
+        """Add the step each game took ``actions`` from ``state`` in."""
+        self._check_batch(state)
+        newest = ((self.cells, state.player_cell[:, seat]), (self.dirs, state.player_dir[:, seat]), (self.actions, actions))
+        for arr, new in newest:
+            arr[:-1] = arr[1:]
+            arr[-1] = new
+        self.filled = np.minimum(self.filled + 1, self.window)
+
+    def select(self, games: np.ndarray) -> StuckHistory:
+        """A copy holding only ``games``, in that order."""
+        games = np.asarray(games, dtype=np.int64)
+        out = StuckHistory(self.window, len(games))
+        out.cells, out.dirs, out.actions = self.cells[:, games], self.dirs[:, games], self.actions[:, games]
+        out.filled = self.filled[games]
+        return out
+
+    def branch(self, copies: int) -> StuckHistory:
+        """Each game's history ``copies`` times, game b's copy m at ``b * copies + m``, as
+        :meth:`~bnash.env.state.BatchState.branch` orders rollouts."""
+        return self.select(np.repeat(np.arange(self.num_games), copies))
+
+    @staticmethod
+    def concat(histories: Sequence[StuckHistory]) -> StuckHistory:
+        """The games of ``histories`` (one window) one after the other."""
+        windows = {h.window for h in histories}
+        if len(windows) != 1:
+            raise ValueError(f"StuckHistory.concat: histories of windows {sorted(windows)}; give one window")
+        out = StuckHistory(windows.pop(), sum(h.num_games for h in histories))
+        out.cells = np.concatenate([h.cells for h in histories], axis=1)
+        out.dirs = np.concatenate([h.dirs for h in histories], axis=1)
+        out.actions = np.concatenate([h.actions for h in histories], axis=1)
+        out.filled = np.concatenate([h.filled for h in histories])
+        return out
+
+    def restart(self, games: np.ndarray) -> None:
+        """Forget the steps of ``games`` (they started a new episode)."""
+        self.filled[np.asarray(games, dtype=np.int64)] = 0
+
+    def _check_batch(self, state: BatchState) -> None:
+        if self.num_games != state.num_games:
+            raise ValueError(f"the unstuck history holds {self.num_games} games, this state {state.num_games};"
+                             " call reset() before playing a batch of another size")
+
+
+def without_stuck(probs: np.ndarray, removed: np.ndarray) -> np.ndarray:
+    """``(B, 6)`` ``probs`` with the ``removed`` actions at 0 and the rest renormalised, per game.
+
+    Where the rest has no mass (a greedy base whose argmax was removed) the remaining actions are
+    uniform; where nothing remains, ``probs`` is kept (see the module docstring).
+    """
+    probs = np.array(probs, dtype=np.float64)
+    if not removed.any():
+        return probs
+    keep = ~removed
+    edited = np.where(keep, probs, 0.0)
+    mass = edited.sum(axis=1, keepdims=True)
+    uniform = keep / np.maximum(keep.sum(axis=1, keepdims=True), 1)
+    edited = np.where(mass > 0, edited / np.where(mass > 0, mass, 1.0), uniform)
+    nothing_left = ~keep.any(axis=1)
+    edited[nothing_left] = probs[nothing_left]
+    return edited
 
 
 class UnstuckPolicy(Policy):
@@ -62,7 +146,7 @@ class UnstuckPolicy(Policy):
         self.name = base.name
         self.layout_name = base.layout_name
         self.history_free = base.history_free
-        self._history: dict[int, _SeatHistory] = {}
+        self._history: dict[int, StuckHistory] = {}
 
     def reset(self) -> None:
         self._history.clear()
@@ -74,17 +158,10 @@ class UnstuckPolicy(Policy):
 
     def stuck_actions(self, state: BatchState, seat: int) -> np.ndarray:
         """``(B, 6)`` bool, the actions the rule removes in each game (all False where not stuck)."""
-        removed = np.zeros((state.num_games, C.NUM_ACTIONS), dtype=bool)
         hist = self._history.get(seat)
-        if hist is None or hist.filled < self.window:
-            return removed
-        self._check_batch(hist, state)
-        cell = state.player_cell[:, seat]
-        direction = state.player_dir[:, seat]
-        stuck = ((hist.cells == cell) & (hist.dirs == direction)).all(axis=0)  # (B,)
-        for row in hist.actions:  # window rows of (B,) actions
-            removed[np.arange(state.num_games), row] |= stuck
-        return removed
+        if hist is None:
+            return np.zeros((state.num_games, C.NUM_ACTIONS), dtype=bool)
+        return hist.removed(state, seat)
 
     def is_stuck(self, state: BatchState, seat: int) -> np.ndarray:
         """``(B,)`` bool, whether the player in ``seat`` is stuck in each game."""
@@ -92,47 +169,17 @@ class UnstuckPolicy(Policy):
 
     def unstuck_probs(self, state: BatchState, seat: int) -> np.ndarray:
         """``(B, 6)`` the distribution :meth:`act` samples from: the base with stuck actions removed."""
-        probs = np.array(self.base.action_probs(state, seat), dtype=np.float64)
-        removed = self.stuck_actions(state, seat)
-        if not removed.any():
-            return probs
-        keep = ~removed
-        edited = np.where(keep, probs, 0.0)
-        mass = edited.sum(axis=1, keepdims=True)
-        uniform = keep / np.maximum(keep.sum(axis=1, keepdims=True), 1)
-        edited = np.where(mass > 0, edited / np.where(mass > 0, mass, 1.0), uniform)
-        nothing_left = ~keep.any(axis=1)
-        edited[nothing_left] = probs[nothing_left]
-        return edited
+        return without_stuck(self.base.action_probs(state, seat), self.stuck_actions(state, seat))
 
     def act(self, state: BatchState, seat: int, rng: np.random.Generator) -> np.ndarray:
         actions = sample_actions(self.unstuck_probs(state, seat), rng)
-        self._record(state, seat, actions)
+        if seat not in self._history:
+            self._history[seat] = StuckHistory(self.window, state.num_games)
+        self._history[seat].record(state, seat, actions)
         return actions
 
     def observe(self, state: BatchState, joint_actions: np.ndarray, seat: int) -> None:
         self.base.observe(state, joint_actions, seat)
-
-    def _check_batch(self, hist: _SeatHistory, state: BatchState) -> None:
-        if hist.cells.shape[1] != state.num_games:
-            raise ValueError(
-                f"{self.name}: the unstuck history holds {hist.cells.shape[1]} games, this state {state.num_games};"
-                " call reset() before playing a batch of another size"
-            )
-
-    def _record(self, state: BatchState, seat: int, actions: np.ndarray) -> None:
-        hist = self._history.get(seat)
-        if hist is None:
-            shape = (self.window, state.num_games)
-            hist = _SeatHistory(np.zeros(shape, np.int64), np.zeros(shape, np.int64), np.zeros(shape, np.int64))
-            self._history[seat] = hist
-        self._check_batch(hist, state)
-        # Oldest row first; roll so the newest step is always the last row.
-        newest = ((hist.cells, state.player_cell[:, seat]), (hist.dirs, state.player_dir[:, seat]), (hist.actions, actions))
-        for arr, new in newest:
-            arr[:-1] = arr[1:]
-            arr[-1] = new
-        hist.filled = min(hist.filled + 1, self.window)
 
 
 def load_human_model(

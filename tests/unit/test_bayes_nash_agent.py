@@ -24,6 +24,7 @@ from bnash.env.state import start_state
 from bnash.episodes import play_episodes
 from bnash.policies.base import NoopPartner, Policy, StayPolicy, UniformRandomPolicy
 from bnash.policies.registry import UnknownPolicyError
+from bnash.policies.unstuck import UnstuckPolicy
 
 LAYOUT = load_layout("cramped_room")
 
@@ -212,6 +213,37 @@ def test_stay_partner_drives_the_belief_to_the_noop_type() -> None:
     assert d["true_type_top_share"] > 0.9 and 0 <= d["true_type_first_top_step"] < 5
 
 
+class Waiter(Policy):
+    """Stays half the time, as the human trials' players often do, and moves at random otherwise."""
+
+    name = "waiter"
+
+    def action_probs(self, state, seat):
+        probs = np.full((state.num_games, C.NUM_ACTIONS), 0.1)
+        probs[:, C.STAY] = 0.5
+        return probs
+
+
+@pytest.mark.parametrize("partner_plays_the_rule", [False, True])
+def test_human_rule_played_scores_a_clone_under_its_unstuck_rule(partner_plays_the_rule: bool) -> None:
+    # Two types whose human models differ only in the unstuck rule: under human_rule=base the filter
+    # cannot tell them apart; under played, a partner that waits rules out the clone, and a partner
+    # that plays the rule is explained better by the clone.
+    types = [PartnerType("clone", GreedyCook(0.05), UnstuckPolicy(Waiter())), PartnerType("plain", GreedyCook(0.05), Waiter())]
+    partner = UnstuckPolicy(Waiter()) if partner_plays_the_rule else StayPolicy()
+    traces = {}
+    for rule in ("base", "played"):
+        agent = BayesNashAgent(types, BayesNashSettings(k=2, horizon=3, leaf_value="none", human_rule=rule), "cramped_room")
+        play_episodes(LAYOUT, agent, partner, 2, np.random.default_rng(0), horizon_steps=60)
+        traces[rule] = agent.diagnostics(1)["belief_trace"][:, 0]  # the clone's belief, game 1 of 2
+    np.testing.assert_allclose(traces["base"], 0.5)
+    np.testing.assert_allclose(traces["played"][:4], 0.5)  # the rule needs 3 recorded steps first
+    if partner_plays_the_rule:
+        assert traces["played"][-1] > 0.6
+    else:
+        assert traces["played"][-1] < 0.05
+
+
 def test_agent_in_either_seat_runs_an_episode_with_every_diagnostic() -> None:
     types = [PartnerType("cook", GreedyCook(0.2), GreedyCook(0.2)), PartnerType("lazy", GreedyCook(0.2), StayPolicy())]
     for seat in (0, 1):
@@ -242,6 +274,8 @@ def test_agent_in_either_seat_runs_an_episode_with_every_diagnostic() -> None:
         (BayesNashSettings(type_selection="mode"), "type_selection must be one of ['argmax', 'expected']"),
         (BayesNashSettings(ablation="no_hmm"), "ablation must be one of ['none', 'k1', 'best_response', 'oracle']"),
         (BayesNashSettings(ablation="oracle"), "ablation=oracle needs true_type"),
+        (BayesNashSettings(human_rule="played", planning="per_game"), "human_rule=played needs planning=batched"),
+        (BayesNashSettings(human_rule="as_played"), "human_rule must be one of ['base', 'played'], got 'as_played'"),
         (BayesNashSettings(ablation="oracle", true_type="c", leaf_value="none"), "true_type 'c' is not in the type set"),
         (BayesNashSettings(), "leaf_value=critic: type 'a' has a robot policy without a trained value head"),
     ],

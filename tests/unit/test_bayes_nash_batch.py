@@ -32,12 +32,14 @@ from bnash.bayes_nash.planner import (
     systematic_types_batch,
 )
 from bnash.bayes_nash.type_set import WITHOUT_HUMAN_DATA, PartnerType, load_types
+from bnash.env import constants as C
 from bnash.env.dynamics import step
 from bnash.env.greedy_cook import noisy_greedy_actions
 from bnash.env.layouts import load_layout
 from bnash.env.state import BatchState, start_state
 from bnash.episodes import play_episodes
 from bnash.policies.base import Policy, StayPolicy
+from bnash.policies.unstuck import StuckHistory, UnstuckPolicy
 from tests.unit.test_bayes_nash_agent import GreedyCook
 
 LAYOUT = load_layout("cramped_room")
@@ -313,3 +315,52 @@ def test_sibling_agents_act_together_as_they_act_alone() -> None:
     finally:
         mp.undo()
     assert calls == [3]  # three games, two agents, one call
+
+
+def stuck_on_stay_rule(state: BatchState, seat: int, thetas: list[int], window: int = 3) -> planner.PartnerRule:
+    """A partner history in which the player in ``seat`` of every game stayed put for ``window`` steps."""
+    history = StuckHistory(window, state.num_games)
+    for _ in range(window):
+        history.record(state, seat, np.full(state.num_games, C.STAY))
+    return planner.PartnerRule({theta: window for theta in thetas}, {window: history})
+
+
+def test_rollouts_under_the_rule_never_take_an_action_it_removes() -> None:
+    # The human model waits half the time; under the rule, neither its first action (the partner's
+    # real history says it is stuck on STAY) nor any later one along a rollout is one the rule removes.
+    from tests.unit.test_bayes_nash_agent import Waiter
+
+    state = varied_states(6)
+    robot_seat, human_seat, k, horizon = 0, 1, 16, 8
+    pairs = [(GreedyCook(0.3), UnstuckPolicy(Waiter()))]
+    types = np.zeros((state.num_games, k), dtype=np.int64)
+    uniforms = np.random.default_rng(0).random((state.num_games, horizon, 2, k))
+    rule = stuck_on_stay_rule(state, human_seat, [0])
+    free = sample_joint_sequences_batch(state, robot_seat, pairs, types, uniforms)[1]
+    robot, human = sample_joint_sequences_batch(state, robot_seat, pairs, types, uniforms, rule=rule)
+    assert (free[:, :, 0] == C.STAY).mean() > 0.3 and not (human[:, :, 0] == C.STAY).any()
+    games, history = state.branch(k), rule.histories[3].branch(k)
+    for t in range(horizon):
+        taken = human.reshape(-1, horizon)[:, t]
+        assert not history.removed(games, human_seat)[np.arange(games.num_games), taken].any()
+        history.record(games, human_seat, taken)
+        joint = np.stack([robot.reshape(-1, horizon)[:, t], taken], axis=1)
+        games = step(games, joint).state
+
+
+def test_under_the_rule_a_games_plan_is_the_same_alone_or_in_a_batch() -> None:
+    from tests.unit.test_bayes_nash_agent import Waiter
+
+    state = varied_states(12)
+    pairs = [(GreedyCook(0.3), UnstuckPolicy(Waiter())), (GreedyCook(0.1), Waiter())]
+    beliefs = np.tile([0.7, 0.3], (state.num_games, 1))
+    rule = stuck_on_stay_rule(state, 1, [0])
+    settings = PlanSettings(k=4, horizon=5, leaf_value="none")
+    steps_left = np.full(state.num_games, 100)
+    batch = decide_batch(state, 0, pairs, beliefs, settings, [np.random.default_rng(b) for b in range(12)], steps_left,
+                         "expected", rule=rule)
+    for b in (0, 5, 11):
+        alone = decide_batch(state.select(np.array([b])), 0, pairs, beliefs[b:b + 1], settings,
+                             [np.random.default_rng(b)], steps_left[b:b + 1], "expected", rule=rule.select(np.array([b])))
+        np.testing.assert_array_equal(alone[0].robot_sequence, batch[b].robot_sequence)
+        np.testing.assert_array_equal(alone[0].human_payoff, batch[b].human_payoff)
