@@ -43,6 +43,7 @@ sys.path.insert(0, str(REPO))
 
 from bnash.runtime.netns_cluster import NetnsCluster, Node, netns_available  # noqa: E402
 from bnash.runtime.tracking_server import PASSWORD_ENV, USERNAME_ENV, TrackingServer  # noqa: E402
+from bnash.tables import markdown_table  # noqa: E402
 from bnash.tracking import OWNER_PID_TAG  # noqa: E402
 
 BNASH = Path(sys.executable).with_name("bnash")
@@ -270,7 +271,16 @@ def concurrent_writers(root: str, writers: int, password: str) -> dict[str, Any]
 
 
 def markdown(figures: dict[str, Any], writers: dict[str, Any], setup: dict[str, Any]) -> str:
+    """The report, from what ``cluster_sweep.json`` keeps: the sweep's figures, the writers' and the setup."""
     kill = figures["killed"]
+    figure_keys = ("jobs", "finished_runs", "duplicate_runs", "lost_runs", "running_runs", "other_runs", "parent_runs",
+                   "parent_status", "reruns", "jobs_per_minute", "jobs_per_minute_with_start_up", "overhead_ms_median",
+                   "overhead_ms_p95", "job_own_ms_median", "start_up_s", "start_up_from_driver_start_s",
+                   "driver_memory_mb_start", "driver_memory_mb_end", "driver_memory_mb_max", "tracking_server_errors",
+                   "wall_s")
+    writer_rows = [{"store": name, "writers": row["writers"], "writes": row["writes"], "errors": row["errors"],
+                    "writes/s": row["writes_per_s"], "slowest writer s": row["slowest_writer_s"]}
+                   for name, row in writers.items()]
     lines = [
         "# Cluster sweep (`benchmarks/cluster_sweep.py`)", "",
         f"{setup['nodes']} Ray nodes with token authentication on this {os.cpu_count()}-core machine: the head"
@@ -281,25 +291,16 @@ def markdown(figures: dict[str, Any], writers: dict[str, Any], setup: dict[str, 
         f" {setup['concurrent']} in flight. Node {kill.get('node')} ({kill.get('ip')}), with a job in flight, SIGKILLed"
         " (its raylet, then every other process of the node) after"
         f" {kill.get('at_finished')} jobs had finished. Run on {setup['date']}; {setup['note']}", "",
-        "| figure | value |", "| --- | --- |",
+        markdown_table([{"figure": key, "value": figures[key]} for key in figure_keys], ["figure", "value"]),
+        "", f"Launcher milestones (s after the parent run opened): {figures['launcher_milestones_s']}.", "",
+        "Where the overhead goes, median ms per job (from the launcher's `launcher_timings.json`):"
+        f" {figures['overhead_phases_ms_median']}. Jobs submitted again after their node was lost:"
+        f" {figures['jobs_resubmitted']}.", "",
+        "## 32 concurrent writers", "",
+        "Each writer process: a run, 10 params, 10 metric steps, a 1 KB artifact, the run ended (23 writes), all"
+        " released at once by a barrier.", "",
+        markdown_table(writer_rows, ["store", "writers", "writes", "errors", "writes/s", "slowest writer s"]),
     ]
-    for key in ("jobs", "finished_runs", "duplicate_runs", "lost_runs", "running_runs", "other_runs", "parent_runs",
-                "parent_status", "reruns", "jobs_per_minute", "jobs_per_minute_with_start_up", "overhead_ms_median",
-                "overhead_ms_p95", "job_own_ms_median", "start_up_s", "start_up_from_driver_start_s",
-                "driver_memory_mb_start", "driver_memory_mb_end", "driver_memory_mb_max", "tracking_server_errors",
-                "wall_s"):
-        lines.append(f"| {key} | {figures[key]} |")
-    lines += ["", f"Launcher milestones (s after the parent run opened): {figures['launcher_milestones_s']}.", "",
-              "Where the overhead goes, median ms per job (from the launcher's `launcher_timings.json`):"
-              f" {figures['overhead_phases_ms_median']}. Jobs submitted again after their node was lost:"
-              f" {figures['jobs_resubmitted']}.", "",
-              "## 32 concurrent writers", "",
-              "Each writer process: a run, 10 params, 10 metric steps, a 1 KB artifact, the run ended (23 writes), all"
-              " released at once by a barrier.", "",
-              "| store | writers | writes | errors | writes/s | slowest writer s |", "| --- | --- | --- | --- | --- | --- |"]
-    for name, row in writers.items():
-        lines.append(f"| {name} | {row['writers']} | {row['writes']} | {row['errors']} | {row['writes_per_s']} |"
-                     f" {row['slowest_writer_s']} |")
     return "\n".join(lines) + "\n"
 
 

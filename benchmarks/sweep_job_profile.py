@@ -36,6 +36,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from bnash.runtime.tracking_server import PASSWORD_ENV, USERNAME_ENV, TrackingServer  # noqa: E402
+from bnash.tables import markdown_table  # noqa: E402
 
 # bucket -> the functions whose cumulative time it is, as (file suffix, function name).
 BUCKETS = {
@@ -93,20 +94,19 @@ def profile_sweep(url: str, jobs: int, sweeper: str, folder: Path) -> dict[str, 
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
-    buckets = [b for b in BUCKETS if any(b in r["ms_per_job"] for r in rows)]
+    """The report's heading, note and table, from the sweeps' figures (``profile_sweep``; the JSON's ``sweeps``)."""
+    columns = {r["sweeper"]: f"`{r['sweeper']}` sweeper" for r in rows}
+    table = [{"ms per job": bucket, **{columns[r["sweeper"]]: r["ms_per_job"].get(bucket, "") for r in rows}}
+             for bucket in BUCKETS if any(bucket in r["ms_per_job"] for r in rows)]
+    for label, key in (("a job outside its episodes (run_job)", "outside_episodes_ms_per_job"),
+                       ("tracking calls per job", "http_calls_per_job"), ("sweep wall s", "wall_s")):
+        table.append({"ms per job": label, **{columns[r["sweeper"]]: r[key] for r in rows}})
     lines = ["# Where a sweep job's time goes (`benchmarks/sweep_job_profile.py`)", "",
              f"In-process sweeps of {rows[0]['jobs']} `bnash evaluate` jobs (random or stay, with random or stay, 2"
              " episodes) on Hydra's basic launcher, logging to the PostgreSQL-backed tracking server on 127.0.0.1,"
              " under cProfile (which slows Python code by about half again: read shares, not timings). Milliseconds"
              " per job, each sweep's total divided by its jobs.", "",
-             "| ms per job | " + " | ".join(f"`{r['sweeper']}` sweeper" for r in rows) + " |",
-             "| --- |" + " --- |" * len(rows)]
-    for bucket in buckets:
-        lines.append(f"| {bucket} | " + " | ".join(str(r["ms_per_job"].get(bucket, "")) for r in rows) + " |")
-    lines.append("| a job outside its episodes (run_job) | " + " | ".join(str(r["outside_episodes_ms_per_job"])
-                                                                      for r in rows) + " |")
-    lines.append("| tracking calls per job | " + " | ".join(str(r["http_calls_per_job"]) for r in rows) + " |")
-    lines.append("| sweep wall s | " + " | ".join(str(r["wall_s"]) for r in rows) + " |")
+             markdown_table(table, ["ms per job", *columns.values()])]
     return "\n".join(lines) + "\n"
 
 
