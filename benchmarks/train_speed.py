@@ -52,6 +52,7 @@ from bnash.episodes import mean_and_stderr, sparse_returns_in_both_seats
 from bnash.policies.base import NoopPartner
 from bnash.policies.registry import resolve_policy, shipped_path
 from bnash.runtime.ray_session import start_local_ray
+from bnash.tables import markdown_table
 from bnash.train.module import BnashPPOModule
 from bnash.train.ppo import SHARED, build_rllib_config, net_spec
 
@@ -186,6 +187,14 @@ def profile(settings: PPOSettings, iterations: int) -> dict[str, float]:
     return shares
 
 
+def profile_table(profiles: dict[str, dict[str, float]]) -> str:
+    """The profiles (runner -> :func:`profile`'s shares; the JSON line's ``profile``) as a table, a row a runner."""
+    keys = ["env_stepping", "connectors", "episodes_and_metrics", "module_forward", "learner_update", "weight_sync", "other"]
+    rows = [{"runner": name, "s/iteration": f"{shares['seconds_per_iteration']:.2f}",
+             **{k: f"{shares[k]:.0%}" for k in keys}} for name, shares in profiles.items()]
+    return markdown_table(rows, ["runner", "s/iteration", *keys])
+
+
 def learning_figures() -> dict[str, Any]:
     """The shipped seed-0 models with their training partners, 20 episodes each, 10 in each seat."""
     layout = load_layout(LAYOUT)
@@ -259,11 +268,8 @@ def main() -> None:
     for name, t in (("batched", ours), ("stock", stock), ("reference", reference)):
         print(f"  {name}: per iteration, sampling wall {t['sampling_wall_s']:.2f} s"
               f" (runners' own {t['runner_sampling_s']:.2f} s), learner {t['learner_update_s']:.2f} s")
-    keys = ["env_stepping", "connectors", "episodes_and_metrics", "module_forward", "learner_update", "weight_sync", "other"]
     print("profile, one process, shares of an iteration:")
-    print("| runner | s/iteration | " + " | ".join(keys) + " |")
-    for name, shares in profiles.items():
-        print(f"| {name} | {shares['seconds_per_iteration']:.2f} | " + " | ".join(f"{shares[k]:.0%}" for k in keys) + " |")
+    print(profile_table(profiles))
     figures: dict[str, Any] = {
         "env_steps_per_s": round(ours["env_steps_per_s"], 1),
         "reference_env_steps_per_s": round(reference["env_steps_per_s"], 1),
