@@ -118,10 +118,10 @@ def pairings_table(layout: str, rows: list[dict[str, Any]], human: dict[str, flo
         ratio = f"{row['over_carroll']:.2f}" if "over_carroll" in row else ""
         table_rows.append(dict(zip(columns, [row["pairing"], f"{row['mean']:.1f}{error}", seat_text, per_seed,
                                              row.get("carroll", ""), ratio], strict=True)))
-    # The anchor's row by hand: its blank cells are "| |", where markdown_table writes "|  |".
-    anchor = (f"| human + human (2019 games, first 400 steps) | {human['mean']:.1f} ± {human['stderr']:.1f} |"
-              f" | | {carroll_text(layout, 'human + human')} | |")
-    return markdown_table(table_rows, columns) + "\n" + anchor
+    table_rows.append({"pairing": "human + human (2019 games, first 400 steps)",
+                       "bnash": f"{human['mean']:.1f} ± {human['stderr']:.1f}",
+                       "Carroll et al.": carroll_text(layout, "human + human")})
+    return markdown_table(table_rows, columns)
 
 
 def summary_table(tables: dict[str, dict[str, Any]]) -> str:

@@ -1,8 +1,5 @@
-"""Markdown tables: the writer behind the tables bnash prints or saves (results, cross-play, sweeps)
-and the benchmarks' reports. Still by hand: ``benchmarks/cluster_sweep.py``'s and
-``benchmarks/sweep_job_profile.py``'s tables, the profile ``benchmarks/train_speed.py`` prints (a pipe
-table without a separator line), and the human-human row of ``benchmarks/layout_table.py``'s layout
-tables (its blank cells are ``| |``, where this writer's are ``|  |``). Standard library only."""
+"""Markdown tables: the one writer behind every table bnash prints or saves (results, cross-play,
+sweeps) and behind the benchmarks' reports and printed profiles. Standard library only."""
 
 from __future__ import annotations
 
