@@ -74,6 +74,11 @@ POPULATION_ABLATIONS = {  # row -> its conf/types set: the population with one t
     "  population without the biased partners": "population_without_biases",
     "  population without the noop type": "population_without_noop",
 }
+CEILING_NOOP = "  PPO_noop0.75 type, H_proxy as its human model"
+CEILING_SP = "  PPO_SP type, H_proxy as its human model"
+HUMAN_DATA_ROW = "  with human data {PPO_BC, PPO_noop0.75}"
+HUMAN_DATA_TYPES: list[str | TypeSpec] = ["ppo_bc", "ppo_noop0.75"]
+PLAYED_SUFFIX = ", played with its unstuck rule"  # bayes_nash.human_rule=played
 NEW_TYPE_PREFIX = "new type alone: "  # a population type's robot played alone (the best is "best new type")
 
 
@@ -122,11 +127,17 @@ def agents_against(partner: str) -> list[Player]:
             bayes_nash("  PPO_SP type alone", types=["ppo_sp"]),
             bayes_nash("  PPO_noop0.75 type alone", types=["ppo_noop0.75"])]
     if partner == "h_proxy":  # ceilings: the planner told the partner's own policy, and the planner on PPO_BC
-        rows += [bayes_nash("  PPO_noop0.75 type, H_proxy as its human model",
-                            types=[TypeSpec("ppo_noop0.75_h_proxy", "ppo_noop0.75", "h_proxy")]),
-                 bayes_nash("  PPO_SP type, H_proxy as its human model",
-                            types=[TypeSpec("ppo_sp_h_proxy", "ppo_sp", "h_proxy")]),
+        rows += [bayes_nash(CEILING_NOOP, types=[TypeSpec("ppo_noop0.75_h_proxy", "ppo_noop0.75", "h_proxy")]),
+                 bayes_nash(CEILING_SP, types=[TypeSpec("ppo_sp_h_proxy", "ppo_sp", "h_proxy")]),
                  bayes_nash("  PPO_BC type alone (human data)", types=["ppo_bc"])]
+        # human_rule=played: the ceilings' rollouts, and the filter, with H_proxy as it plays (its unstuck
+        # rule); and the paper's agent with human data, whose PPO_BC type's human model is BC, both ways.
+        rows += [bayes_nash(f"{CEILING_NOOP}{PLAYED_SUFFIX}", types=[TypeSpec("ppo_noop0.75_h_proxy", "ppo_noop0.75", "h_proxy")],
+                            human_rule="played"),
+                 bayes_nash(f"{CEILING_SP}{PLAYED_SUFFIX}", types=[TypeSpec("ppo_sp_h_proxy", "ppo_sp", "h_proxy")],
+                            human_rule="played"),
+                 bayes_nash(HUMAN_DATA_ROW, types=HUMAN_DATA_TYPES),
+                 bayes_nash(f"{HUMAN_DATA_ROW}{PLAYED_SUFFIX}", types=HUMAN_DATA_TYPES, human_rule="played")]
     true_type = {"ppo_sp": "ppo_sp", "noop(ppo_sp,0.75)": "ppo_noop0.75"}.get(partner)
     if true_type:
         rows.append(bayes_nash(f"  oracle type ({true_type})", ablation="oracle", true_type=true_type))
@@ -188,6 +199,10 @@ def paired_comparisons(rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
     out += [paired_difference(rows, a, "PPO_BC") for a in ("FCP", new) if a and a in rows and "PPO_BC" in rows]
     if new and "FCP" in rows:
         out.append(paired_difference(rows, new, "FCP"))
+    # What reading the human model as it plays changes (human_rule=played against base).
+    for base in (row.strip() for row in (CEILING_NOOP, CEILING_SP, HUMAN_DATA_ROW)):
+        if base in rows and f"{base}{PLAYED_SUFFIX}" in rows:
+            out.append(paired_difference(rows, f"{base}{PLAYED_SUFFIX}", base))
     return out
 
 
