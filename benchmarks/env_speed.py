@@ -26,9 +26,10 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np
 
 from bnash.env.dynamics import rollout, step
-from bnash.env.encoding import Encoder
-from bnash.env.featurize import Featurizer2019
 from bnash.env.layouts import load_layout
+from bnash.env.observations.compact_features import CompactFeatures
+from bnash.env.observations.featurize_2019 import Featurizer2019
+from bnash.env.observations.lossless_grid import LosslessGrid
 from bnash.env.reference import reference_actions, reference_mdp, to_reference
 from bnash.env.state import start_state
 
@@ -53,7 +54,7 @@ def main() -> None:
     seconds, repeats = (1.0, 3) if args.quick else (3.0, 5)
 
     layout = load_layout(LAYOUT)
-    encoder = Encoder(layout)
+    grid = LosslessGrid(layout)
     rng = np.random.default_rng(0)
     chunk = 400
     actions = rng.integers(0, 6, size=(chunk, 1024, 2))
@@ -63,7 +64,7 @@ def main() -> None:
         s = start_state(layout)
         for t in range(chunk):
             s = step(s, actions[t, :1]).state
-            encoder.grid(s)
+            grid.encode(s)
         return chunk
 
     mdp = reference_mdp(layout)
@@ -84,7 +85,7 @@ def main() -> None:
         s = batch
         for t in range(50):
             s = step(s, actions[t]).state
-            encoder.grid(s)
+            grid.encode(s)
         return 50 * 1024
 
     # (c) 16 branches x 10 steps
@@ -109,14 +110,15 @@ def main() -> None:
     mid = batch
     for t in range(200):
         mid = step(mid, actions[t]).state
+    compact = CompactFeatures(layout)
     featurizer = Featurizer2019(layout)
 
     def compact_features() -> int:
-        encoder.features(mid)
+        compact.encode(mid)
         return 1024
 
     def features_2019() -> int:
-        featurizer.features(mid)
+        featurizer.encode(mid)
         return 1024
 
     bnash_branch()  # compile before timing

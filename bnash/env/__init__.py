@@ -1,4 +1,4 @@
-"""The Overcooked simulator: layouts, packed batched state, 2019 dynamics, encoding, rendering.
+"""The Overcooked simulator: layouts, packed batched state, 2019 dynamics, observations, rendering.
 
 Pure code: nothing here imports Ray, MLflow or Hydra.
 """

@@ -11,8 +11,8 @@ import torch
 
 from bnash.config import PartnerConfig, PPOSettings, PPOTrainConfig
 from bnash.env import constants as C
-from bnash.env.encoding import num_features
 from bnash.env.layouts import load_layout
+from bnash.env.observations.compact_features import num_features
 from bnash.policies.artifact import EncodingSpec, save_policy
 from bnash.policies.base import sample_actions
 from bnash.policies.nets import NetSpec, PolicyNet

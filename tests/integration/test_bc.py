@@ -12,9 +12,9 @@ from bnash import tracking
 from bnash.cli import main
 from bnash.data.trials import HumanDataError, load_trials
 from bnash.env import constants as C
-from bnash.env.encoding import Encoder
 from bnash.env.layouts import load_layout
 from bnash.env.observations import Observer
+from bnash.env.observations.compact_features import CompactFeatures
 from bnash.env.state import BatchState, start_state
 from bnash.policies.artifact import EncodingSpec, load_policy, save_policy
 from bnash.policies.nets import NetSpec, PolicyNet
@@ -48,7 +48,7 @@ def test_dataset_holds_both_seats_with_ego_centric_observations(human_data_dir: 
     assert 0.65 < (train_data.actions == C.STAY).mean() < 0.8  # humans mostly wait (~72%)
     compact = human_dataset(trials, observation="features")
     early = np.flatnonzero(trials.step < C.DEFAULT_HORIZON_STEPS)  # unfolded timestep: the plain encoding
-    feats = Encoder(trials.layout).features(trials.states().select(early))
+    feats = CompactFeatures(trials.layout).encode(trials.states().select(early))
     assert np.array_equal(compact.obs[early], feats[:, 0]) and np.array_equal(compact.obs[n + early], feats[:, 1])
 
 

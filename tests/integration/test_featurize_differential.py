@@ -15,9 +15,9 @@ import pytest
 from bnash.data.trials import load_trials
 from bnash.env import constants as C
 from bnash.env.dynamics import step
-from bnash.env.featurize import NUM_FEATURES_2019, Featurizer2019
 from bnash.env.greedy_cook import noisy_greedy_actions
 from bnash.env.layouts import STUDY_LAYOUTS, LayoutError, load_layout, parse_grid
+from bnash.env.observations.featurize_2019 import NUM_FEATURES_2019, Featurizer2019
 from bnash.env.reference import reference_mdp, to_reference
 from bnash.env.state import CELL, COUNTERS, DIR, HELD, BatchState, StateSpec, start_state
 
@@ -96,7 +96,7 @@ def test_featurize_matches_reference(layout_name: str, counter_goals: str, human
     mdp = reference_mdp(layout)
     mlam = _reference_mlam(mdp, counter_goals)
     states = _states(layout_name, human_data_dir)
-    ours = Featurizer2019(layout, counter_goals).features(states)  # type: ignore[arg-type]
+    ours = Featurizer2019(layout, counter_goals).encode(states)  # type: ignore[arg-type]
     assert ours.shape == (states.num_games, 2, NUM_FEATURES_2019)
     seen = np.zeros(NUM_FEATURES_2019, dtype=bool)
     for g in range(states.num_games):

@@ -11,10 +11,11 @@ from ray.rllib.env.env_context import EnvContext
 
 from bnash.env import constants as C
 from bnash.env.dynamics import InvalidActionError
-from bnash.env.encoding import Encoder
 from bnash.env.greedy_cook import noisy_greedy_actions
 from bnash.env.layouts import load_layout
 from bnash.env.observations import Observer
+from bnash.env.observations.compact_features import CompactFeatures
+from bnash.env.observations.lossless_grid import LosslessGrid
 from bnash.env.state import state_from_dict
 from bnash.train.multiagent_env import (
     AGENT_IDS,
@@ -60,7 +61,7 @@ def delivery_state(timestep: int = 10):
 def test_spaces_and_observations_match(observation: str) -> None:
     env = make(observation=observation, horizon_steps=C.DEFAULT_HORIZON_STEPS)
     layout = env.layout
-    want_shape = (Encoder(layout).num_features,) if observation == "features" else (22, layout.height, layout.width)
+    want_shape = (CompactFeatures(layout).num_features,) if observation == "features" else (22, layout.height, layout.width)
     want_dtype = np.float32 if observation == "features" else np.uint8
     assert env.possible_agents == env.agents == ["agent_0", "agent_1"]
     for aid in AGENT_IDS:
@@ -152,13 +153,13 @@ def test_set_shaping_factor_rejects_bad_values() -> None:
 
 def test_seat_shuffle_draws_both_mappings_and_maps_observations() -> None:
     env = make(observation="grid")
-    encoder = Encoder(env.layout, env.horizon_steps)
+    encoder = LosslessGrid(env.layout, env.horizon_steps)
     seen = set()
     for episode in range(50):
         obs, infos = env.reset(seed=episode)
         seen.add(env.seat_of_agent)
         assert [infos[aid]["seat"] for aid in AGENT_IDS] == list(env.seat_of_agent)
-        views = encoder.grid(env.state)[0]
+        views = encoder.encode(env.state)[0]
         np.testing.assert_array_equal(obs["agent_0"], views[env.seat_of_agent[0]])
         np.testing.assert_array_equal(obs["agent_1"], views[env.seat_of_agent[1]])
     assert seen == {(0, 1), (1, 0)}
@@ -166,10 +167,10 @@ def test_seat_shuffle_draws_both_mappings_and_maps_observations() -> None:
 
 def test_swapped_agent_0_sees_and_moves_seat_1() -> None:
     env = make()
-    encoder = Encoder(env.layout, env.horizon_steps)
+    encoder = CompactFeatures(env.layout, env.horizon_steps)
     env.reset(seed=0)
     obs = env.set_state(env.state, seat_of_agent=(1, 0))
-    np.testing.assert_array_equal(obs["agent_0"], encoder.features(env.state)[0, 1])
+    np.testing.assert_array_equal(obs["agent_0"], encoder.encode(env.state)[0, 1])
     start = env.state.player_cell[0].copy()
     env.step({"agent_0": C.WEST, "agent_1": C.STAY})  # seat 1 stands at (3, 1); (2, 1) is floor
     assert env.state.player_cell[0, 1] == start[1] - 1
@@ -295,7 +296,8 @@ def test_a_partner_with_its_own_encoding_and_a_mixed_partner_share() -> None:
                                    "partner_share": 0.5, "seed": 3})
     assert env.possible_agents == ["agent_0", "agent_1", "agent_2"]
     assert env.observation_spaces["agent_1"].shape == (96,)
-    assert env.observation_spaces["agent_0"].shape == env.observation_spaces["agent_2"].shape == (Encoder(layout).num_features,)
+    compact_shape = (CompactFeatures(layout).num_features,)
+    assert env.observation_spaces["agent_0"].shape == env.observation_spaces["agent_2"].shape == compact_shape
     seen = Counter()
     for _ in range(200):
         obs, infos = env.reset()

@@ -16,8 +16,8 @@ from refusals import fails_in_one_line as _fails
 
 from bnash.cli import main
 from bnash.env import constants as C
-from bnash.env.encoding import num_features
 from bnash.env.layouts import load_layout
+from bnash.env.observations.compact_features import num_features
 from bnash.policies.artifact import EncodingSpec, load_policy, save_policy
 from bnash.policies.nets import NetSpec, PolicyNet
 from bnash.train.game_batch import GameBatch

@@ -14,9 +14,9 @@ import pytest
 
 from bnash.env import constants as C
 from bnash.env.dynamics import step
-from bnash.env.encoding import REFERENCE_CHANNELS, Encoder
 from bnash.env.greedy_cook import noisy_greedy_actions
 from bnash.env.layouts import STUDY_LAYOUTS, load_layout
+from bnash.env.observations.lossless_grid import REFERENCE_CHANNELS, LosslessGrid
 from bnash.env.reference import from_reference, reference_actions, reference_lossless, reference_mdp, to_reference
 from bnash.env.state import start_state
 
@@ -30,7 +30,7 @@ def test_simulator_matches_reference_step_by_step(layout_name: str) -> None:
     layout = load_layout(layout_name)
     mdp = reference_mdp(layout)
     ref_actions = reference_actions()
-    encoder = Encoder(layout)
+    encoder = LosslessGrid(layout)
     rng = np.random.default_rng(sum(map(ord, layout_name)))
     events: Counter[str] = Counter()
     for t in range(STEPS_PER_LAYOUT):
@@ -49,7 +49,7 @@ def test_simulator_matches_reference_step_by_step(layout_name: str) -> None:
         assert result.shaped_reward[0].tolist() == info["shaped_reward_by_agent"], f"{layout_name} step {t}"
         if t % ENCODING_CHECK_EVERY == 0:
             ref_grid = reference_lossless(mdp, theirs)[..., list(REFERENCE_CHANNELS)].transpose(0, 3, 2, 1)
-            assert np.array_equal(encoder.grid(result.state)[0], ref_grid), f"{layout_name} step {t} encoding"
+            assert np.array_equal(encoder.encode(result.state)[0], ref_grid), f"{layout_name} step {t} encoding"
         _count_events(events, ours, result, actions[0])
         ours = result.state
     # Every rule fired: the rollouts are only a proof if they reach every branch of the rules.

@@ -14,8 +14,8 @@ from budgets import TINY_PPO
 from bnash import tracking
 from bnash.cli import main
 from bnash.env import constants as C
-from bnash.env.encoding import num_features
 from bnash.env.layouts import load_layout
+from bnash.env.observations.compact_features import num_features
 from bnash.env.state import start_state
 from bnash.policies.artifact import EncodingSpec, load_policy, save_policy
 from bnash.policies.nets import NetSpec, PolicyNet

@@ -9,8 +9,8 @@ import pytest
 import torch
 
 from bnash.env import constants as C
-from bnash.env.encoding import num_features
 from bnash.env.layouts import load_layout
+from bnash.env.observations.compact_features import num_features
 from bnash.env.state import start_state
 from bnash.policies.artifact import EncodingSpec, PolicyArtifactError, load_policy, save_policy
 from bnash.policies.base import MixturePolicy, NoopPartner, StayPolicy, UniformRandomPolicy, sample_actions

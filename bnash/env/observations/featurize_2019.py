@@ -293,6 +293,7 @@ class Featurizer2019:
     """
 
     num_features: int = NUM_FEATURES_2019
+    shape: tuple[int, ...] = (NUM_FEATURES_2019,)  # one player's observation shape
 
     def __init__(self, layout: Layout, counter_goals: CounterGoals = "none") -> None:
         self.layout = layout
@@ -309,7 +310,7 @@ class Featurizer2019:
         self._dish = layout.cells_of(C.DISH_DISPENSER)
         self._serving = layout.cells_of(C.SERVING)
 
-    def features(self, state: BatchState, out: np.ndarray | None = None) -> np.ndarray:
+    def encode(self, state: BatchState, out: np.ndarray | None = None) -> np.ndarray:
         """``(B, 2, 96)`` float32, player i's view at ``[:, i]``; writes into ``out`` if given."""
         if state.layout is not self.layout and state.layout.name != self.layout.name:
             raise ValueError(f"state of layout {state.layout.name!r} given to the featurizer of {self.layout.name!r}")

@@ -3,32 +3,50 @@
 =========================== ==================== ==============================================
 kind                        shape (one player)   encoding
 =========================== ==================== ==============================================
-``features``                ``(F,)`` float32     bnash's compact features (``encoding.py``)
-``grid``                    ``(22, h, w)`` uint8 the lossless grid (``encoding.py``)
-``featurize_2019``          ``(96,)`` float32    the 2019 ``featurize_state`` (``featurize.py``),
+``features``                ``(F,)`` float32     bnash's compact features (``compact_features``)
+``grid``                    ``(22, h, w)`` uint8 the lossless grid (``lossless_grid``)
+``featurize_2019``          ``(96,)`` float32    the 2019 ``featurize_state`` (``featurize_2019``),
                                                  no counter goals, as the 2019 human models
 ``featurize_2019_counters`` ``(96,)`` float32    the same with every counter a motion goal
 =========================== ==================== ==============================================
 
 A policy file names its kind (``EncodingSpec.observation``), so a policy always encodes what it
-was trained on; :func:`check_observation` turns a mismatch into an error naming both kinds.
+was trained on; :func:`check_observation` turns a mismatch into an error naming both kinds. The
+kinds are names, not module paths: moving an encoder's module leaves every policy file valid.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Final
+from typing import Final, Protocol
 
 import numpy as np
 
 from bnash.env import constants as C
-from bnash.env.encoding import Encoder
-from bnash.env.featurize import NUM_FEATURES_2019, Featurizer2019
 from bnash.env.layouts import Layout
+from bnash.env.observations.compact_features import CompactFeatures
+from bnash.env.observations.featurize_2019 import Featurizer2019
+from bnash.env.observations.lossless_grid import LosslessGrid
 from bnash.env.state import BatchState
 
-OBSERVATION_KINDS: Final = ("features", "grid", "featurize_2019", "featurize_2019_counters")
-_COUNTER_GOALS: Final = {"featurize_2019": "none", "featurize_2019_counters": "all"}
+
+class Encoding(Protocol):
+    """What every encoder offers: one player's shape and the batched encoding."""
+
+    @property
+    def shape(self) -> tuple[int, ...]: ...
+
+    def encode(self, state: BatchState, out: np.ndarray | None = None) -> np.ndarray: ...
+
+
+# kind -> encoder of (layout, horizon_steps); the 2019 features have no time feature.
+_ENCODERS: Final[dict[str, Callable[[Layout, int], Encoding]]] = {
+    "features": CompactFeatures,
+    "grid": LosslessGrid,
+    "featurize_2019": lambda layout, _: Featurizer2019(layout, "none"),
+    "featurize_2019_counters": lambda layout, _: Featurizer2019(layout, "all"),
+}
+OBSERVATION_KINDS: Final = tuple(_ENCODERS)
 
 
 def check_kind(kind: str, what: str = "observation") -> str:
@@ -55,16 +73,9 @@ class Observer:
     def __init__(self, layout: Layout, kind: str, horizon_steps: int = C.DEFAULT_HORIZON_STEPS) -> None:
         self.kind = check_kind(kind)
         self.layout = layout
-        encode: Callable[..., np.ndarray]
-        if kind in _COUNTER_GOALS:
-            featurizer = Featurizer2019(layout, _COUNTER_GOALS[kind])  # type: ignore[arg-type]
-            self.shape: tuple[int, ...] = (NUM_FEATURES_2019,)
-            encode = featurizer.features
-        else:
-            encoder = Encoder(layout, horizon_steps)
-            self.shape = (encoder.num_features,) if kind == "features" else encoder.grid_shape
-            encode = encoder.features if kind == "features" else encoder.grid
-        self._encode = encode
+        encoder = _ENCODERS[kind](layout, horizon_steps)
+        self.shape: tuple[int, ...] = encoder.shape
+        self._encode = encoder.encode
         self.dtype = np.dtype(np.uint8 if kind == "grid" else np.float32)
 
     @property
