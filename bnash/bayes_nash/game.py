@@ -108,13 +108,19 @@ def pareto_optimal(A: ArrayLike, B: ArrayLike, equilibria: ArrayLike) -> IntArra
     eq = eq.astype(np.int64)
     if eq.size and (eq.min() < 0 or np.any(eq.max(axis=0) >= np.array(a.shape))):
         raise ValueError(f"equilibria must index into a game of shape {a.shape}, got {eq.tolist()}")
-    pa = a[eq[:, 0], eq[:, 1]]
-    pb = b[eq[:, 0], eq[:, 1]]
-    # weakly[k, l]: equilibrium l is at least as good as k for both players.
+    return eq[non_dominated(np.stack([a[eq[:, 0], eq[:, 1]], b[eq[:, 0], eq[:, 1]]], axis=1))]
+
+
+def non_dominated(values: ArrayLike) -> IntArray:
+    """The indices, in order, of the rows of ``values`` ``(n, 2)`` (the robot's and the human's
+    payoff of each equilibrium, pure or expected under a mixed one) that no other row
+    Pareto-dominates: at least as good for both players and better for one. Equal rows are all kept."""
+    v = np.asarray(values, dtype=np.float64).reshape(-1, 2)
+    pa, pb = v[:, 0], v[:, 1]
+    # weakly[k, l]: row l is at least as good as row k for both players.
     weakly = (pa[None, :] >= pa[:, None]) & (pb[None, :] >= pb[:, None])
     strictly = (pa[None, :] > pa[:, None]) | (pb[None, :] > pb[:, None])
-    dominated = np.any(weakly & strictly, axis=1)
-    return eq[~dominated]
+    return np.flatnonzero(~np.any(weakly & strictly, axis=1)).astype(np.int64)
 
 
 def select_equilibrium(A: ArrayLike, B: ArrayLike, rng: np.random.Generator) -> EquilibriumChoice:

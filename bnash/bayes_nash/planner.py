@@ -37,7 +37,7 @@ from typing import Final
 
 import numpy as np
 
-from bnash.bayes_nash.game import mixed_nash_equilibria, select_equilibrium
+from bnash.bayes_nash.game import MixedEquilibrium, mixed_nash_equilibria, non_dominated, select_equilibrium
 from bnash.env.dynamics import rollout, step
 from bnash.env.state import BatchState
 from bnash.policies.base import Policy, actions_from_uniforms, sample_actions
@@ -242,14 +242,8 @@ def decide(
     mixed = mixed_nash_equilibria(A, B)
     if not mixed:  # cannot happen for a finite game (Nash 1951); kept as the pure path's fallback
         return Decision(robot_seq[rng.integers(k)], 0, 0, True, A, B, stats, sequence_types)
-    values = np.array([[x @ A @ y, x @ B @ y] for x, y in ((m.robot, m.human) for m in mixed)])
-    keep = [
-        e for e in range(len(mixed))
-        if not np.any(np.all(values >= values[e], axis=1) & np.any(values > values[e], axis=1))
-    ]
-    chosen = mixed[keep[rng.integers(len(keep))]]
-    i = int(rng.choice(k, p=chosen.robot / chosen.robot.sum()))
-    return Decision(robot_seq[i], len(mixed), len(keep), False, A, B, stats, sequence_types)
+    i, num_pareto = _mixed_row(A, B, mixed, rng)
+    return Decision(robot_seq[i], len(mixed), num_pareto, False, A, B, stats, sequence_types)
 
 
 # --- the same decision for every game of a batch, in one call ------------------------------------
@@ -558,10 +552,14 @@ def _mixed_choice(A: np.ndarray, B: np.ndarray, u: float, rng: np.random.Generat
     mixed = mixed_nash_equilibria(A, B)
     if not mixed:  # cannot happen for a finite game (Nash 1951); kept as the pure path's fallback
         return min(int(u * k), k - 1), 0, 0, True
-    values = np.array([[x @ A @ y, x @ B @ y] for x, y in ((m.robot, m.human) for m in mixed)])
-    keep = [
-        e for e in range(len(mixed))
-        if not np.any(np.all(values >= values[e], axis=1) & np.any(values > values[e], axis=1))
-    ]
-    chosen = mixed[keep[rng.integers(len(keep))]]
-    return int(rng.choice(k, p=chosen.robot / chosen.robot.sum())), len(mixed), len(keep), False
+    row, num_pareto = _mixed_row(A, B, mixed, rng)
+    return row, len(mixed), num_pareto, False
+
+
+def _mixed_row(A: np.ndarray, B: np.ndarray, mixed: list[MixedEquilibrium], rng: np.random.Generator) -> tuple[int, int]:
+    """One of the equilibria Pareto-optimal by expected payoff, uniformly, then the robot's row from
+    its strategy, both from ``rng``; with the number of Pareto-optimal ones."""
+    values = np.array([[m.robot @ A @ m.human, m.robot @ B @ m.human] for m in mixed])
+    keep = non_dominated(values)
+    chosen = mixed[int(keep[rng.integers(len(keep))])]
+    return int(rng.choice(A.shape[0], p=chosen.robot / chosen.robot.sum())), len(keep)

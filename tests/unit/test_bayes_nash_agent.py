@@ -120,6 +120,38 @@ def test_the_leaf_value_is_the_critic_of_the_end_states_discounted() -> None:
     np.testing.assert_array_equal(late.robot_payoff, none.robot_payoff)
 
 
+def test_under_expected_type_selection_the_leaf_is_the_belief_weighted_mean_of_the_critics() -> None:
+    from bnash.policies.registry import resolve_policy
+
+    sp, noop = resolve_policy("ppo_sp", "cramped_room"), resolve_policy("ppo_noop0.75", "cramped_room")
+    s = mid_game_state()
+    pairs = [(sp, resolve_policy("ppo_sp", "cramped_room")), (noop, resolve_policy("noop(ppo_sp,0.75)", "cramped_room"))]
+    belief = np.array([0.25, 0.75])
+    settings = {"k": 4, "horizon": 6}
+    none = decide(s, 1, pairs, belief, PlanSettings(**settings, leaf_value="none"), np.random.default_rng(5), 400, "expected")
+    leaf = decide(s, 1, pairs, belief, PlanSettings(**settings, leaf_value="critic", leaf_discount=0.9), np.random.default_rng(5),
+                  400, "expected")
+    rng = np.random.default_rng(5)  # the same draws as decide: the rollouts' types, then the rollouts
+    types = systematic_types(belief, 4, rng)
+    assert set(types.tolist()) == {0, 1}  # both critics count
+    _, _, ends = payoff_matrices(s, 1, *sample_joint_sequences(s, 1, pairs, types, 6, rng))
+    weighted = 0.9**6 * (0.25 * sp.value(ends, 1) + 0.75 * noop.value(ends, 1)).reshape(4, 4)
+    np.testing.assert_allclose(leaf.robot_payoff - none.robot_payoff, weighted)
+    np.testing.assert_allclose(leaf.human_payoff - none.human_payoff, weighted)
+    assert not np.allclose(weighted, 0.9**6 * noop.value(ends, 1).reshape(4, 4))  # not the likely type's alone
+
+
+def test_the_critic_is_the_teams_discounted_sparse_return_to_go() -> None:
+    # The leaf adds V as it is (leaf_scale=1): the README's claim that V is in the payoffs' sparse units
+    # (γ = 0.99, 20 a soup). Over the first 100 steps, where the cut at 400 barely matters, the robot's
+    # V(s_t) must match the realised discounted return-to-go (benchmarks/critic_scale.py: 1.03 and 1.06).
+    from benchmarks.critic_scale import values_and_returns
+
+    for robot, partner in (("ppo_sp", "ppo_sp"), ("ppo_noop0.75", "noop(ppo_sp,0.75)")):
+        values, returns = values_and_returns(robot, partner, seed=0, episodes=8, horizon=400)
+        assert 0.85 < values[:100].mean() / returns[:100].mean() < 1.15, (robot, values[:100].mean(), returns[:100].mean())
+
+
 def test_game_stats_flag_constant_games_and_identical_rows() -> None:
     seqs = np.array([[0, 1], [0, 1], [2, 2]])
     zeros = np.zeros((3, 3))

@@ -13,6 +13,7 @@ from hypothesis.extra.numpy import arrays
 
 from bnash.bayes_nash.game import (
     mixed_nash_equilibria,
+    non_dominated,
     pareto_optimal,
     pure_nash_equilibria,
     select_equilibrium,
@@ -221,3 +222,20 @@ def test_bad_equilibria_raise() -> None:
         pareto_optimal(A, A, [[0, 2]])
     with pytest.raises(ValueError, match=r"\(n, 2\) integer array"):
         pareto_optimal(A, A, [[0.5, 1.0]])
+
+
+def test_non_dominated_keeps_the_pareto_front_and_ties() -> None:
+    values = np.array([[2.0, 2.0], [1.0, 1.0], [3.0, 0.0], [2.0, 2.0], [2.0, 1.0]])
+    np.testing.assert_array_equal(non_dominated(values), [0, 2, 3])  # (1, 1) and (2, 1) are dominated by (2, 2)
+    assert non_dominated(np.zeros((0, 2))).size == 0
+
+
+def test_the_mixed_path_keeps_only_the_pareto_optimal_equilibria_by_expected_payoff() -> None:
+    # A coordination game: two pure equilibria, (2, 2) and (1, 1), and one mixed worth 2/3 each. Only
+    # (2, 2) is Pareto-optimal, so the robot always plays its first row.
+    from bnash.bayes_nash.planner import _mixed_choice
+
+    A = np.array([[2.0, 0.0], [0.0, 1.0]])
+    for seed in range(20):
+        row, num_equilibria, num_pareto, fallback = _mixed_choice(A, A.copy(), 0.5, np.random.default_rng(seed))
+        assert (row, num_equilibria, num_pareto, fallback) == (0, 3, 1, False)
