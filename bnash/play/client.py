@@ -69,15 +69,17 @@ async def play_remote(
     participant: int | None = None,
     leave_after_steps: int | None = None,
     session: aiohttp.ClientSession | None = None,
+    headers: dict[str, str] | None = None,
 ) -> RemoteGame:
     """Play one game at ``ws_url`` (``ws://host:port/ws``) with ``player`` as the person.
 
     ``leave_after_steps`` closes the connection after that many states, as a closed tab would.
+    ``headers`` go with the websocket's handshake, e.g. ``Authorization: Bearer <secret>``.
     """
     own = session is None
     session = session or aiohttp.ClientSession()
     try:
-        async with session.ws_connect(ws_url, heartbeat=5.0) as ws:
+        async with session.ws_connect(ws_url, heartbeat=5.0, headers=headers) as ws:
             hello = await ws.receive_json()
             layout = parse_grid(hello["layout"]["rows"], hello["layout"]["name"])
             seat = int(hello["human_seat"])
@@ -136,13 +138,14 @@ def play_remote_games(ws_url: str, players: list[Policy], seed: int = 0, **kwarg
 
 @contextlib.contextmanager
 def server_process(overrides: list[str], log_path: Path, startup_s: float = 180.0,
-                   nice: int = 0) -> Iterator[tuple[str, int]]:
+                   nice: int = 0, env: dict[str, str] | None = None) -> Iterator[tuple[str, int]]:
     """Run ``bnash play port=0 <overrides>`` in its own process, its output in ``log_path``; yield
     its URL and pid once it serves, and stop it with SIGINT on exit (every live game is recorded).
 
     ``nice`` (negative needs root) puts the server ahead of the machine's other jobs: it gets a
     session of its own, and so a scheduler autogroup of its own where the kernel has them, whose
     niceness is set too (with autogroups a process's own niceness only ranks it within its group).
+    ``env`` is added to this process's environment for the server (e.g. ``BNASH_PLAY_SECRET``).
     """
 
     def prioritise() -> None:
@@ -154,7 +157,7 @@ def server_process(overrides: list[str], log_path: Path, startup_s: float = 180.
     with log_path.open("wb") as out:
         proc = subprocess.Popen([sys.executable, "-m", "bnash.cli", "play", "port=0", *overrides], stdout=out,
                                 stderr=subprocess.STDOUT, start_new_session=bool(nice),
-                                preexec_fn=prioritise if nice else None)
+                                preexec_fn=prioritise if nice else None, env={**os.environ, **(env or {})})
     try:
         end = time.monotonic() + startup_s
         while True:

@@ -13,12 +13,14 @@ import torch
 
 from bnash.config import PlayConfig, PlayerConfig
 from bnash.env.layouts import load_layout
+from bnash.play.access import check_exposure, secret_from_env
 from bnash.play.server import PlayServer, PlaySettings
 from bnash.play.workers import AgentBuild
 from bnash.players import is_bayes_nash, player_label
 
 MIN_TICK_MS = 10  # below this the page cannot draw every frame
 MAX_PORT = 65535
+KEY_HINT = " Every page asks for the secret: open the URL with ?key=<the value of BNASH_PLAY_SECRET>."
 
 
 def agent_label(cfg: PlayerConfig) -> str:
@@ -44,6 +46,8 @@ def check_play(cfg: PlayConfig) -> PlaySettings:
     for key in ("max_games", "agent_processes", "tile_px"):
         if getattr(cfg, key) < 1:
             raise ValueError(f"{key} must be a positive integer, got {getattr(cfg, key)}")
+    secret = secret_from_env()
+    check_exposure(cfg.host, secret)  # beyond loopback, only with a secret that every route asks for
     build = AgentBuild(cfg.agent, cfg.models_root, layout.name, cfg.model_seed, cfg.horizon_steps)
     try:
         build.make()  # an unknown spec, a missing model or a bad setting stops here, not in a tab
@@ -53,7 +57,7 @@ def check_play(cfg: PlayConfig) -> PlaySettings:
     return PlaySettings(layout=layout, build=build, agent_spec=recorded, agent_label=agent_label(cfg.agent),
                         human_seat=cfg.human_seat, horizon_steps=cfg.horizon_steps, tick_ms=cfg.tick_ms,
                         tile_px=cfg.tile_px, max_games=cfg.max_games, agent_processes=cfg.agent_processes,
-                        data_dir=Path(cfg.data_dir), seed=cfg.seed)
+                        data_dir=Path(cfg.data_dir), seed=cfg.seed, secret=secret)
 
 
 def play_command(cfg: PlayConfig, settings: PlaySettings | None = None) -> None:
@@ -67,7 +71,7 @@ def play_command(cfg: PlayConfig, settings: PlaySettings | None = None) -> None:
     def ready(url: str) -> None:
         print(f"bnash play: serving {url} ({settings.layout.name}, {settings.tick_ms} ms ticks, {settings.horizon_steps}"
               f" steps, you are player {settings.human_seat}; partner {settings.agent_label}); trials go to the play split"
-              f" of {settings.data_dir}. Ctrl-C stops.", flush=True)
+              f" of {settings.data_dir}.{KEY_HINT if settings.secret else ''} Ctrl-C stops.", flush=True)
 
     try:
         asyncio.run(server.serve(cfg.host, cfg.port, ready))

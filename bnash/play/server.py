@@ -45,6 +45,7 @@ from aiohttp import WSMsgType, web
 
 from bnash.env import constants as C
 from bnash.env.layouts import Layout
+from bnash.play.access import SharedSecret
 from bnash.play.game import SEAT_COLOURS, LiveGame, warm_up
 from bnash.play.latency import percentile_summary
 from bnash.play.recording import FSYNC_EVERY_S, FinalizedGame, JournalWriter, journal_dir
@@ -56,6 +57,9 @@ STATIC_DIR: Final = Path(__file__).resolve().parent / "static"
 STATS_WINDOW_TICKS: Final = 20_000  # /api/stats summarises this many recent ticks
 HEARTBEAT_S: Final = 5.0  # websocket ping period: a vanished tab is noticed within about two
 MAX_MESSAGE_BYTES: Final = 4096  # a page never sends more; a larger message is dropped as malformed
+# A held key repeats about 30 times a second in a browser; a client sending more is flooding, and what
+# is over the rate is dropped (counted in /api/stats) so one client cannot load the event loop.
+MAX_MESSAGES_PER_S: Final = 60.0
 ACTIONS_BY_NAME: Final = {name: i for i, name in enumerate(C.ACTION_NAMES)}
 
 
@@ -75,6 +79,7 @@ class PlaySettings:
     agent_processes: int = 2
     data_dir: Path = Path("data")
     seed: int | None = None
+    secret: str | None = field(default=None, repr=False)  # every route asks for it (bnash.play.access)
 
 
 @dataclass
@@ -84,6 +89,7 @@ class ServerStats:
     games_started: int = 0
     games_finished: int = 0
     ignored_messages: int = 0
+    rate_limited: int = 0  # messages dropped over MAX_MESSAGES_PER_S on their connection
     overruns: int = 0  # ticks more than one tick late (the schedule moved on)
     agent_late_ticks: int = 0  # ticks that waited for the agent's plan
     errors: int = 0  # games ended by a failed worker or a server error
@@ -93,10 +99,28 @@ class ServerStats:
 
     def summary(self) -> dict[str, Any]:
         return {"games_started": self.games_started, "games_finished": self.games_finished,
-                "ignored_messages": self.ignored_messages, "overruns": self.overruns,
+                "ignored_messages": self.ignored_messages, "rate_limited": self.rate_limited, "overruns": self.overruns,
                 "agent_late_ticks": self.agent_late_ticks, "errors": self.errors, "ticks": len(self.lateness_ms),
                 "lateness_ms": percentile_summary(self.lateness_ms), "agent_ms": percentile_summary(self.agent_ms),
                 "agent_cpu_ms": percentile_summary(self.agent_cpu_ms)}
+
+
+class _MessageRate:
+    """A token bucket: ``per_s`` messages a second, in bursts of up to ``per_s``."""
+
+    def __init__(self, per_s: float) -> None:
+        self.per_s = per_s
+        self.tokens = per_s
+        self.last: float | None = None
+
+    def allow(self, now: float) -> bool:
+        if self.last is not None:
+            self.tokens = min(self.per_s, self.tokens + (now - self.last) * self.per_s)
+        self.last = now
+        if self.tokens < 1.0:
+            return False
+        self.tokens -= 1.0
+        return True
 
 
 def _sync_all(journals: list[JournalWriter]) -> None:
@@ -125,7 +149,8 @@ class PlayServer:
 
     # --- the app ---
     def app(self) -> web.Application:
-        app = web.Application()
+        secret = self.settings.secret
+        app = web.Application(middlewares=[SharedSecret(secret).middleware] if secret else [])
         app.add_routes([
             web.get("/", self._index), web.get("/ws", self._websocket), web.get("/api/setup", self._setup),
             web.get("/api/games", self._games), web.get("/api/stats", self._stats),
@@ -163,10 +188,14 @@ class PlayServer:
         game: LiveGame | None = None
         task: asyncio.Task[None] | None = None
         ignored = 0
+        rate = _MessageRate(MAX_MESSAGES_PER_S)
         try:
             async for msg in ws:
                 if msg.type == WSMsgType.ERROR:
                     break  # the connection failed: as good as closed
+                if not rate.allow(asyncio.get_running_loop().time()):
+                    self.stats.rate_limited += 1
+                    continue
                 message = self._parse(msg, peer)
                 kind = None if message is None else message.get("type")
                 playing = task is not None and not task.done()
