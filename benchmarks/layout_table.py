@@ -185,10 +185,14 @@ def markdown(tables: dict[str, dict[str, Any]], anchors: dict[str, Any]) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--layouts", nargs="+", default=list(STUDY_LAYOUTS), choices=list(STUDY_LAYOUTS))
+    parser.add_argument("--from-results", action="store_true",
+                        help="redraw layouts.md from the saved layouts.json, playing nothing")
     args = parser.parse_args()
     anchors = json.loads((RESULTS / "human_anchors.json").read_text())["anchors"]
     tables: dict[str, dict[str, Any]] = {}
-    for layout in args.layouts:
+    if args.from_results:
+        tables = json.loads((RESULTS / "layouts.json").read_text())
+    for layout in [] if args.from_results else args.layouts:
         results_path, info_path = experiment_files(layout)
         if not results_path.is_file():
             print(f"{layout}: no experiment results at {results_path}: run bnash experiment env={layout}"
