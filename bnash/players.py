@@ -27,13 +27,11 @@ from bnash.config import PlayerConfig, PlayerKind
 from bnash.env.constants import DEFAULT_HORIZON_STEPS
 from bnash.policies.base import Policy
 from bnash.policies.registry import (
-    MIXTURE_SPEC,
-    NOOP_SPEC,
     UnknownPolicyError,
+    inner_specs,
     is_model_name,
     policy_class,
     resolve_policy,
-    split_top_level,
 )
 
 PLAYER_KINDS = tuple(k.value for k in PlayerKind)
@@ -152,10 +150,8 @@ def shipped_names(cfg: PlayerConfig) -> list[str]:
     names = []
     while specs:
         s = specs.pop().strip()
-        if (noop := NOOP_SPEC.match(s)) is not None:  # noop(<base>,<p>) needs its base
-            specs.append(noop["base"])
-        elif (mixture := MIXTURE_SPEC.match(s)) is not None:  # mixture(<spec>,...) needs every member
-            specs += split_top_level(mixture["members"])
+        if inner := inner_specs(s):  # noop(<base>,<p>) needs its base, mixture(...) every member
+            specs += inner
         elif is_model_name(s):
             names.append(s)
     return sorted(set(names))

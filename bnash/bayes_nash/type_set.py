@@ -19,14 +19,11 @@ policies with the specs of :mod:`bnash.policies.registry`.
 
 from __future__ import annotations
 
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 from bnash.policies.base import Policy
-from bnash.policies.registry import UnknownPolicyError, resolve_policy
-
-_NOOP_TYPE = re.compile(r"^ppo_noop(?P<p>[0-9.]+)$")
+from bnash.policies.registry import SHIPPED_NOOP, UnknownPolicyError, resolve_policy
 
 #: The paper's two conditions.
 WITHOUT_HUMAN_DATA = ("ppo_sp", "ppo_noop0.75")
@@ -61,7 +58,7 @@ def default_type_spec(name: str) -> TypeSpec:
         return TypeSpec("ppo_sp", "ppo_sp", "ppo_sp")
     if name == "ppo_bc":
         return TypeSpec("ppo_bc", "ppo_bc", "bc")
-    match = _NOOP_TYPE.match(name)
+    match = SHIPPED_NOOP.match(name)
     if match:
         p = float(match["p"])
         if not 0.0 <= p <= 1.0:

@@ -101,6 +101,17 @@ def resolve_policy(spec: str, layout: str, seed: int = 0, models_dir: str | Path
     )
 
 
+def inner_specs(spec: str) -> list[str]:
+    """The specs a composite spec is built from: a ``noop(<base>,<p>)``'s base, a ``mixture(...)``'s
+    members; ``[]`` for any other spec."""
+    spec = spec.strip()
+    if (noop := NOOP_SPEC.match(spec)) is not None:
+        return [noop["base"]]
+    if (mixture := MIXTURE_SPEC.match(spec)) is not None:
+        return split_top_level(mixture["members"])
+    return []
+
+
 def split_top_level(text: str) -> list[str]:
     """``text`` split at the commas outside parentheses: ``"a,noop(b,0.5)"`` -> ``["a", "noop(b,0.5)"]``."""
     parts, depth, start = [], 0, 0
