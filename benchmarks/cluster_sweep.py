@@ -42,8 +42,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from bnash.runtime.netns_cluster import NetnsCluster, Node, netns_available  # noqa: E402
+from bnash.runtime.ownership import OWNER_PID_TAG  # noqa: E402
 from bnash.runtime.tracking_server import PASSWORD_ENV, USERNAME_ENV, TrackingServer  # noqa: E402
-from bnash.tracking import OWNER_PID_TAG  # noqa: E402
 
 BNASH = Path(sys.executable).with_name("bnash")
 EXPERIMENT = "cluster-sweep"

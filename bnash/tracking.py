@@ -22,7 +22,6 @@ import contextlib
 import functools
 import os
 import signal
-import socket
 import subprocess
 import time
 import urllib.error
@@ -32,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from bnash.runtime import procfs
+from bnash.runtime import ownership
 from bnash.runtime.tracking_server import NO_TELEMETRY, PASSWORD_ENV, USERNAME_ENV, mask_uri
 
 # Before mlflow is imported: MLflow 3 sends usage telemetry from every client unless told not to.
@@ -46,9 +45,6 @@ PROJECT_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_ROOT = PROJECT_ROOT / "mlruns"
 _MAX_PARAM_CHARS = 6000  # MLflow's limit on one param value
 _MAX_RUN_NAME_CHARS = 250  # the width of MLflow's runs.name column
-OWNER_HOST_TAG = "bnash.owner_host"  # the machine of the process that holds the run open
-OWNER_PID_TAG = "bnash.owner_pid"  # its pid
-OWNER_ID_TAG = "bnash.owner_id"  # boot id and start time of that process: a reused pid is not the owner
 HEALED_TAG = "bnash.healed"  # why heal() ended the run
 END_REASON_TAG = "bnash.end_reason"  # why a run ended FAILED: the exception, the signal or Ctrl-C
 _LOCK_TIMEOUT_S = 120  # waiting longer for another process's first use of the store means it is stuck
@@ -163,50 +159,7 @@ def configure(root: str | Path = DEFAULT_ROOT) -> str:
     return uri
 
 
-# --- owners of RUNNING runs, and healing the runs of dead owners ---
-
-
-def _boot_id() -> str:
-    try:
-        return Path("/proc/sys/kernel/random/boot_id").read_text().strip()
-    except OSError:
-        return ""
-
-
-def _process_start(pid: int) -> str | None:
-    """The start time of process ``pid`` in clock ticks since boot; None if it is gone or a zombie;
-    "?" where there is no ``/proc`` (not Linux), if the pid exists at all."""
-    if Path("/proc/self/stat").exists():
-        return procfs.start_time(pid)
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return None
-    except PermissionError:
-        pass
-    return "?"
-
-
-def owner_tags() -> dict[str, str]:
-    """The tags that name this process as the owner of a run."""
-    pid = os.getpid()
-    return {OWNER_HOST_TAG: socket.gethostname(), OWNER_PID_TAG: str(pid),
-            OWNER_ID_TAG: f"{_boot_id()}:{_process_start(pid)}"}
-
-
-def owner_alive(tags: Mapping[str, str]) -> bool | None:
-    """Whether the owner a run's tags name still runs; None when this process cannot tell (no owner
-    tags, as written by older bnash versions, or an owner on another host)."""
-    host, pid, owner_id = tags.get(OWNER_HOST_TAG), tags.get(OWNER_PID_TAG), tags.get(OWNER_ID_TAG)
-    if host is None or pid is None or owner_id is None or not pid.isdigit():
-        return None
-    if host != socket.gethostname():
-        return None
-    boot, _, started = owner_id.partition(":")
-    if boot != _boot_id():
-        return False  # the machine has restarted since
-    now = _process_start(int(pid))
-    return now is not None and (now == started or "?" in (now, started))
+# --- healing the runs of dead owners ---
 
 
 def _heal(root: str | Path) -> list[str]:
@@ -217,11 +170,11 @@ def _heal(root: str | Path) -> list[str]:
         for found in client.search_runs(experiments[i : i + 100], "attributes.status = 'RUNNING'", max_results=_MAX_SEARCH):
             run_id = found.info.run_id
             tags = client.get_run(run_id).data.tags  # fresh: its owner may have just reopened it
-            if owner_alive(tags) is not False:
+            if ownership.owner_alive(tags) is not False:
                 continue
-            why = (f"marked KILLED on {time.strftime('%Y-%m-%d %H:%M:%S')} by pid {os.getpid()}: its owner, pid"
-                   f" {tags[OWNER_PID_TAG]} on {tags[OWNER_HOST_TAG]}, ended without closing it (SIGKILL, crash"
-                   " or power loss)")
+            owner = f"pid {tags[ownership.OWNER_PID_TAG]} on {tags[ownership.OWNER_HOST_TAG]}"
+            why = (f"marked KILLED on {time.strftime('%Y-%m-%d %H:%M:%S')} by pid {os.getpid()}: its owner, {owner},"
+                   " ended without closing it (SIGKILL, crash or power loss)")
             client.set_tag(run_id, HEALED_TAG, why)
             client.set_terminated(run_id, status="KILLED")
             healed.append(run_id)
@@ -337,7 +290,7 @@ def open_run(
     a run in different calls.
     """
     exp = experiment_id(experiment, root)
-    all_tags = {"git_commit": git_commit(), **(tags or {}), **owner_tags()}
+    all_tags = {"git_commit": git_commit(), **(tags or {}), **ownership.owner_tags()}
     if parent_run_id is not None:
         all_tags["mlflow.parentRunId"] = parent_run_id
     client = MlflowClient()

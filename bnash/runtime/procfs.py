@@ -1,4 +1,5 @@
-"""Reading Linux's ``/proc``: one process's ``stat`` fields, and the table of every live process.
+"""Reading Linux's ``/proc``: one process's ``stat`` fields, the table of every live process, and the
+boot id.
 
 Standard library only: the Ray watchdog (:mod:`bnash.runtime.ray_watchdog`) runs it in a bare
 ``python -m`` process, and the benchmarks measure process trees with it.
@@ -31,6 +32,15 @@ def start_time(pid: int) -> str | None:
     pid it tells a process from a later one that reuses the pid."""
     fields = stat_fields(pid)
     return None if fields is None or fields[STATE] in GONE_STATES else fields[START_TIME]
+
+
+def boot_id() -> str:
+    """This boot's id (``/proc/sys/kernel/random/boot_id``, new at every boot), "" if there is none: a
+    start time counts from boot, so a pid and its start time name one process within one boot only."""
+    try:
+        return Path("/proc/sys/kernel/random/boot_id").read_text().strip()
+    except OSError:
+        return ""
 
 
 def live_processes() -> dict[int, list[str]]:

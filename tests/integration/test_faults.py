@@ -24,6 +24,7 @@ from processes import descendants, is_loopback, listening_sockets, seconds_until
 
 from bnash import tracking
 from bnash.cli import main
+from bnash.runtime import ownership
 
 pytestmark = pytest.mark.slow
 REPO = Path(__file__).resolve().parents[2]
@@ -87,7 +88,7 @@ def test_a_sigkilled_training_run_is_healed_its_ray_ends_and_resume_logs_each_st
     print(f"Ray session of the SIGKILLed driver: {len(session)} processes, all gone after {gone_s:.1f} s")
 
     (run,) = _runs(root, "bnash-train")
-    assert run.info.status == "RUNNING" and run.data.tags[tracking.OWNER_PID_TAG] == str(driver.pid)
+    assert run.info.status == "RUNNING" and run.data.tags[ownership.OWNER_PID_TAG] == str(driver.pid)
     assert json.loads((run_dir / "progress.json").read_text())["iteration"] == 2
 
     # A crafted checkpoint is refused before anything is unpickled, and the command that refuses it

@@ -11,6 +11,7 @@ import pytest
 from mlflow.tracking import MlflowClient
 
 from bnash import tracking
+from bnash.runtime import ownership
 
 
 def test_runs_end_finished_or_failed(tmp_path: Path) -> None:
@@ -81,15 +82,15 @@ def test_heal_ends_only_the_runs_whose_owner_on_this_host_is_gone(tmp_path: Path
     root = tmp_path / "mlruns"
     dead = subprocess.Popen(["true"])
     dead.wait()  # its pid names no process any more
-    mine = tracking.owner_tags()
-    gone = {**mine, tracking.OWNER_PID_TAG: str(dead.pid)}
-    reused = {**mine, tracking.OWNER_ID_TAG: mine[tracking.OWNER_ID_TAG] + "0"}  # a live pid, another process
-    elsewhere = {**gone, tracking.OWNER_HOST_TAG: "another-host"}
+    mine = ownership.owner_tags()
+    gone = {**mine, ownership.OWNER_PID_TAG: str(dead.pid)}
+    reused = {**mine, ownership.OWNER_ID_TAG: mine[ownership.OWNER_ID_TAG] + "0"}  # a live pid, another process
+    elsewhere = {**gone, ownership.OWNER_HOST_TAG: "another-host"}
     ids = {}
     for name, tags in {"alive": mine, "gone": gone, "reused": reused, "elsewhere": elsewhere, "legacy": {}}.items():
         ids[name] = tracking.open_run("t", name, root=root)
         client = MlflowClient(tracking.tracking_uri(root))
-        for key in (tracking.OWNER_HOST_TAG, tracking.OWNER_PID_TAG, tracking.OWNER_ID_TAG):
+        for key in (ownership.OWNER_HOST_TAG, ownership.OWNER_PID_TAG, ownership.OWNER_ID_TAG):
             if key in tags:
                 client.set_tag(ids[name], key, tags[key])
             else:
