@@ -21,7 +21,6 @@ import base64
 import contextlib
 import functools
 import os
-import signal
 import subprocess
 import time
 import urllib.error
@@ -32,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from bnash.runtime import ownership
+from bnash.runtime.signals import sigterm_raises
 from bnash.runtime.tracking_server import NO_TELEMETRY, PASSWORD_ENV, USERNAME_ENV, mask_uri
 
 # Before mlflow is imported: MLflow 3 sends usage telemetry from every client unless told not to.
@@ -250,28 +250,6 @@ def flatten(config: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
     return flat
 
 
-class _TerminatedError(Exception):
-    """SIGTERM arrived: unwind so the run is marked FAILED."""
-
-
-@contextlib.contextmanager
-def _sigterm_raises() -> Iterator[None]:
-    try:
-        previous = signal.getsignal(signal.SIGTERM)
-
-        def handler(signum: int, frame: Any) -> None:
-            raise _TerminatedError(f"terminated by signal {signum}")
-
-        signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread (a Ray worker): Ray handles termination there
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
 def open_run(
     experiment: str,
     run_name: str,
@@ -346,7 +324,7 @@ def run(
     run_id = open_run(experiment, run_name, params, tags, root, parent_run_id, resume_run_id, params_with_metrics)
     status = "FAILED"
     try:
-        with _sigterm_raises():
+        with sigterm_raises():
             yield run_id
         status = "FINISHED"
     except BaseException as err:
