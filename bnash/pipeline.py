@@ -34,6 +34,7 @@ from bnash.data.fetch import check_layouts, fetch_human_data
 from bnash.data.trials import HumanDataError, available_layouts, cache_dir
 from bnash.env.layouts import load_layout
 from bnash.population_stages import MULTI_MEMBER, check_population_stages, population_stage_configs
+from bnash.runtime import provenance
 from bnash.runtime.ray_session import check_ray_config
 from bnash.train.population import check_population, member_config, member_name, train_in_parallel, train_population
 from bnash.train.ppo import PROGRESS_FILE, TrainingError, check_config, train_ppo
@@ -214,7 +215,7 @@ def _record_stage_time(cfg: PipelineConfig, seed: int, stage: str, seconds: floa
 
 def _train_members(cfg: PipelineConfig, kind: str, members: list[PPOTrainConfig]) -> list[dict[str, Any]]:
     """A multi-member population stage: its learners in parallel on Ray, one MLflow parent run."""
-    params = {"members": [m.name for m in members], "git_commit": tracking.git_commit()}
+    params = {"members": [m.name for m in members], "git_commit": provenance.git_commit()}
     return train_in_parallel(members, cfg.population.cpus_per_member, f"{kind}_population_s{members[0].seed}", kind,
                              params)
 

@@ -19,9 +19,7 @@ from __future__ import annotations
 
 import base64
 import contextlib
-import functools
 import os
-import subprocess
 import time
 import urllib.error
 import urllib.request
@@ -30,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from bnash.runtime import ownership
+from bnash.runtime import ownership, provenance
 from bnash.runtime.signals import sigterm_raises
 from bnash.runtime.tracking_server import NO_TELEMETRY, PASSWORD_ENV, USERNAME_ENV, mask_uri
 
@@ -41,8 +39,7 @@ import mlflow
 from filelock import FileLock
 from mlflow.tracking import MlflowClient
 
-PROJECT_ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_ROOT = PROJECT_ROOT / "mlruns"
+DEFAULT_ROOT = provenance.PROJECT_ROOT / "mlruns"
 _MAX_PARAM_CHARS = 6000  # MLflow's limit on one param value
 _MAX_RUN_NAME_CHARS = 250  # the width of MLflow's runs.name column
 HEALED_TAG = "bnash.healed"  # why heal() ended the run
@@ -60,7 +57,6 @@ _artifact_uris: dict[str, str] = {}
 # run id -> the params of a run opened with params_with_metrics, until its first metrics carry them
 _pending_params: dict[str, list[mlflow.entities.Param]] = {}
 _MAX_BATCH_PARAMS = 100  # MLflow takes at most 100 params in one log_batch
-COMMIT_ENV = "BNASH_GIT_COMMIT"  # the driver's commit, for jobs whose shipped copy of the code has no .git
 
 
 def is_server(root: str | Path) -> bool:
@@ -216,28 +212,6 @@ def experiment_id(name: str, root: str | Path = DEFAULT_ROOT) -> str:
     return str(found.experiment_id)
 
 
-def git_commit() -> str:
-    """The project's git commit, with ``-dirty`` if the work tree has changes; ``unknown`` outside git.
-    A cluster job's code is a copy without ``.git``: it reports the driver's, from ``BNASH_GIT_COMMIT``."""
-    if os.environ.get(COMMIT_ENV):
-        return os.environ[COMMIT_ENV]
-    return _checkout_commit()
-
-
-@functools.cache  # once a process: a commit made while it runs does not change the code it has loaded
-def _checkout_commit() -> str:
-    try:
-        sha = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=PROJECT_ROOT, capture_output=True, text=True, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=PROJECT_ROOT, capture_output=True, text=True
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    return sha + ("-dirty" if dirty else "")
-
-
 def flatten(config: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
     """``{"a": {"b": 1}}`` -> ``{"a.b": "1"}``; lists become their repr."""
     flat: dict[str, str] = {}
@@ -268,7 +242,7 @@ def open_run(
     a run in different calls.
     """
     exp = experiment_id(experiment, root)
-    all_tags = {"git_commit": git_commit(), **(tags or {}), **ownership.owner_tags()}
+    all_tags = {"git_commit": provenance.git_commit(), **(tags or {}), **ownership.owner_tags()}
     if parent_run_id is not None:
         all_tags["mlflow.parentRunId"] = parent_run_id
     client = MlflowClient()

@@ -41,6 +41,7 @@ from bnash.evaluate.pairings import EvaluationConfigError, check_players
 from bnash.evaluate.parallel import ray_pairings, timed_pairing, use_ray
 from bnash.players import Player, check_player, player_params, shipped_names
 from bnash.plots import crossplay_heatmap_png
+from bnash.runtime import provenance
 from bnash.tables import markdown_table
 
 OUTPUT_FILES = ("crossplay.png", "crossplay.md", "crossplay.csv", "crossplay.json")
@@ -255,7 +256,7 @@ def crossplay_command(cfg: CrossplayConfig, plan: CrossplayPlan, log: Callable[[
                 "episodes_per_seed": cfg.episodes_per_seed, "horizon_steps": cfg.env.horizon_steps,
                 "fallback_model_seed": cfg.fallback_model_seed, "model_seeds_played": played, "fallback": fallback,
                 "missing": plan.missing, "wall_clock_s": wall_clock,
-                "cells_cpu_s": round(sum(e["cpu_seconds"] for e in done.values()), 1), "git_commit": tracking.git_commit()}
+                "cells_cpu_s": round(sum(e["cpu_seconds"] for e in done.values()), 1), "git_commit": provenance.git_commit()}
         files = write_crossplay(cfg, plan, entries, info)
         metrics = {"crossplay/cells_run": len(cells), "crossplay/cells_blank": len(entries) - len(cells),
                    "crossplay/wall_clock_s": wall_clock}

@@ -27,6 +27,7 @@ from bnash.evaluate.published import carroll_text
 from bnash.evaluate.report import log_pairing, write_pairing_artifacts
 from bnash.players import Player, is_bayes_nash, player_params
 from bnash.plots import results_bar_chart
+from bnash.runtime import provenance
 from bnash.tables import markdown_table
 
 #: (experiment, agent) -> its pairing in Carroll et al.'s tables (bnash.evaluate.published), by layout.
@@ -167,7 +168,7 @@ def write_report(cfg: ExperimentConfig, layout: str, results: Results, rows: lis
     # What the README's wall-clock and setting figures rest on.
     (out_dir / "run_info.json").write_text(json.dumps({
         "wall_clock_s": round(wall_clock_s, 1), "seeds": list(cfg.seeds), "model_seeds_used": seeds_used,
-        "episodes_per_seed": cfg.episodes_per_seed, "layout": layout, "git_commit": tracking.git_commit(),
+        "episodes_per_seed": cfg.episodes_per_seed, "layout": layout, "git_commit": provenance.git_commit(),
         "bayes_nash": cfg.bayes_nash.given(), "claim_tests": tests,
         # Every setting as the agents ran it, defaults included (a default can change: planning did).
         "bayes_nash_resolved": dataclasses.asdict(cfg.bayes_nash.apply(BayesNashSettings())),

@@ -31,6 +31,7 @@ from typing import IO, Any
 import ray
 
 from bnash.config import RayConfig
+from bnash.runtime.provenance import COMMIT_ENV, git_commit
 from bnash.runtime.ray_watchdog import OWNER_ENV
 from bnash.runtime.shipping import forwarded_env
 
@@ -181,7 +182,6 @@ def ray_session(cfg: RayConfig, torch_threads: int = 1) -> Iterator[None]:
     runtime_env: dict[str, Any] = {"env_vars": env_vars}
     if cfg.address is not None:
         from bnash.runtime.shipping import job_runtime_env
-        from bnash.tracking import COMMIT_ENV, git_commit
 
         # Another node has none of this machine's files: the code and plug-ins travel with the tasks
         # (and the commit they are, which their copy, without .git, cannot tell).

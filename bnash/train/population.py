@@ -18,6 +18,7 @@ import ray
 
 from bnash import tracking
 from bnash.config import PartnerConfig, PartnerKind, PopulationConfig, PPOTrainConfig
+from bnash.runtime import provenance
 from bnash.train.ppo import TrainingError, check_config, train_ppo
 
 
@@ -66,7 +67,7 @@ def _train_member(cfg: PPOTrainConfig, parent_run_id: str) -> dict[str, Any]:
 def train_population(cfg: PopulationConfig, log: Any = print) -> list[dict[str, Any]]:
     """Train every member in parallel as Ray tasks; Ray must be initialised."""
     members = check_population(cfg)
-    params = {"config": dataclasses.asdict(cfg), "git_commit": tracking.git_commit()}
+    params = {"config": dataclasses.asdict(cfg), "git_commit": provenance.git_commit()}
     return train_in_parallel(members, cfg.cpus_per_member, f"ppo_noop_population_s{cfg.seed}", "ppo_noop_population",
                              params, log)
 

@@ -23,6 +23,7 @@ from bnash.data.trials import human_seats as trial_human_seats
 from bnash.env.layouts import load_layout
 from bnash.env.observations import Observer, check_kind
 from bnash.policies.artifact import EncodingSpec, TorchPolicy, load_policy, save_policy
+from bnash.runtime import provenance
 from bnash.train.bc import report
 from bnash.train.bc.data import (
     BCDataset,
@@ -165,7 +166,7 @@ def train_human_model(cfg: BCTrainConfig, model: str, log: Callable[[str], Any] 
     parts = prepare(cfg, model, log)
     out_dir = Path(cfg.run_dir) / model
     out_dir.mkdir(parents=True, exist_ok=True)
-    params = {"config": asdict(cfg), "git_commit": tracking.git_commit(), "model": model, "split": split}
+    params = {"config": asdict(cfg), "git_commit": provenance.git_commit(), "model": model, "split": split}
     tags = {"kind": model, "layout": layout, "seed": str(cfg.seed), "split": split}
     with tracking.run(cfg.tracking.experiment, model, params=params, tags=tags, root=cfg.tracking.root) as run_id:
         tracking.log_metrics(run_id, report.balance_metrics(parts), step=0)

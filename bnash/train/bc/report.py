@@ -9,9 +9,10 @@ from typing import Any
 
 import numpy as np
 
-from bnash import plots, tracking
+from bnash import plots
 from bnash.config import BCTrainConfig
 from bnash.env import constants as C
+from bnash.runtime import provenance
 from bnash.train.bc.data import ValidationSplit, class_balance
 from bnash.train.bc.fit import FitResult, Scores
 
@@ -67,7 +68,7 @@ def policy_metadata(cfg: BCTrainConfig, model: str, split: str, layout: str, fit
         "validation_by": parts.by,
         "val_fraction": cfg.val_fraction,
         "val_games": list(parts.val_games),
-        "git_commit": tracking.git_commit(),
+        "git_commit": provenance.git_commit(),
         "unstuck": bool(cfg.unstuck),
         "init_from": cfg.init_from if model == "bc" else None,  # fine-tuned from this policy file
         "evaluation_only": model == "h_proxy",

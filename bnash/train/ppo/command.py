@@ -15,6 +15,7 @@ import torch
 from bnash import tracking
 from bnash.config import PPOTrainConfig
 from bnash.env.layouts import load_layout
+from bnash.runtime import provenance
 from bnash.train.ppo.checkpoint import Progress, start_run_dir
 from bnash.train.ppo.checks import check_config
 from bnash.train.ppo.errors import TrainingError
@@ -36,7 +37,7 @@ def train_ppo(cfg: PPOTrainConfig, parent_run_id: str | None = None, log: Any = 
     seed_process(cfg)
     start, restore_from = start_run_dir(cfg)
     algo = start_algo(cfg, start, restore_from, log)
-    params = {"config": asdict(cfg), "git_commit": tracking.git_commit()}
+    params = {"config": asdict(cfg), "git_commit": provenance.git_commit()}
     run_tags = {"kind": cfg.kind, "layout": load_layout(cfg.env.layout).name, "seed": str(cfg.seed), **(tags or {})}
     try:
         with tracking.run(cfg.tracking.experiment, cfg.name, params=params, tags=run_tags, root=cfg.tracking.root,

@@ -18,6 +18,7 @@ from bnash.episodes import mean_and_stderr, sparse_returns_in_both_seats
 from bnash.policies.artifact import EncodingSpec, TorchPolicy, load_policy, save_policy
 from bnash.policies.base import NoopPartner, Policy, StayPolicy
 from bnash.policies.nets import PolicyNet
+from bnash.runtime import provenance
 from bnash.train.ppo.errors import TrainingError
 from bnash.train.ppo.rllib_config import learner_module
 
@@ -79,7 +80,7 @@ def export_policy(algo: Any, cfg: PPOTrainConfig, path: Path, env_steps: int, na
         "seed": cfg.seed,
         "stage": cfg.kind,
         "env_steps": int(env_steps),
-        "git_commit": tracking.git_commit(),
+        "git_commit": provenance.git_commit(),
         "runner": str(cfg.train.runner),
         **partners_metadata(cfg),
         "init_from": Path(cfg.init_from).stem if cfg.init_from else None,

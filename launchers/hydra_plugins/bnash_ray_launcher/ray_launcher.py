@@ -411,9 +411,9 @@ class BnashRayLauncher(Launcher):
         # The job-level runtime_env sets PYTHONPATH to the shipped folders; a task-level one (a
         # driver's absolute path, from runtime_env_vars) would replace it and lose the shipped code.
         env_vars.pop("PYTHONPATH", None)
-        from bnash import tracking
+        from bnash.runtime.provenance import COMMIT_ENV, git_commit
 
-        env_vars[tracking.COMMIT_ENV] = tracking.git_commit()  # the shipped copy has no .git to ask
+        env_vars[COMMIT_ENV] = git_commit()  # the shipped copy has no .git to ask
         data = DataBundle.pack(os.environ.get(DATA_ENV) or "data")
         return env_vars, JobContext(secrets=self._secrets(sweep_secrets), data=data, shipped=True)
 
