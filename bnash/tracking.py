@@ -1,18 +1,20 @@
-"""Experiment tracking with MLflow: the only module that imports mlflow.
+"""Experiment tracking: the facade over MLflow, and the only module that imports mlflow.
 
 The backend is a SQLite database, ``<root>/mlflow.db``, with artifacts under ``<root>/artifacts``
 (MLflow 3.18 refuses the plain file store). ``root`` defaults to the project's ``mlruns/``; it may
 also be the URL of an ``mlflow server`` (``http://127.0.0.1:5000``), e.g. one serving that folder.
 
 :func:`run` is a context manager: the run is marked FINISHED on success and FAILED on any
-exception, Ctrl-C or SIGTERM. Params are flattened to ``group.key`` names so the MLflow compare
-view lines runs up.
+exception, Ctrl-C or SIGTERM (which :mod:`bnash.runtime.signals` turns into an exception). Params
+are flattened to ``group.key`` names so the MLflow compare view lines runs up, and every run is
+tagged with the code's commit (:mod:`bnash.runtime.provenance`).
 
 Runs heal. A SIGKILL (or a crash of the machine) leaves no chance to close a run, so every run
-carries its owner as tags (host, pid and the process's start time) while it is RUNNING, and every
-bnash process that opens a tracking store first marks the RUNNING runs whose owner on this host is
-gone as KILLED, with a ``bnash.healed`` tag saying why (:func:`heal`). The first use of a local
-store happens under a file lock, so parallel jobs on a fresh root do not race to create the tables.
+carries its owner as tags while it is RUNNING (:mod:`bnash.runtime.ownership` writes them and tells
+whether that owner still runs), and every bnash process that opens a tracking store first marks the
+RUNNING runs whose owner on this host is gone as KILLED, with a ``bnash.healed`` tag saying why
+(:func:`heal`). The first use of a local store happens under a file lock, so parallel jobs on a
+fresh root do not race to create the tables, and calls that find SQLite locked are retried.
 """
 
 from __future__ import annotations
@@ -132,7 +134,8 @@ def check_root(root: str | Path) -> None:
 
 
 def _store_lock(root: str | Path) -> contextlib.AbstractContextManager[Any]:
-    """A file lock beside a local store (none for a server, which serialises its own writes)."""
+    """A file lock beside a local store (none for a server, which serialises its own writes). It stays
+    here, a few lines over the filelock package: where it lies and when it is needed are the store's."""
     if is_server(root):
         return contextlib.nullcontext()
     return FileLock(str(Path(root).resolve() / ".mlflow.db.lock"), timeout=_LOCK_TIMEOUT_S)
