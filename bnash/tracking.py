@@ -1,29 +1,27 @@
-"""Experiment tracking with MLflow: the only module that imports mlflow.
+"""Experiment tracking: the facade over MLflow, and the only module that imports mlflow.
 
 The backend is a SQLite database, ``<root>/mlflow.db``, with artifacts under ``<root>/artifacts``
 (MLflow 3.18 refuses the plain file store). ``root`` defaults to the project's ``mlruns/``; it may
 also be the URL of an ``mlflow server`` (``http://127.0.0.1:5000``), e.g. one serving that folder.
 
 :func:`run` is a context manager: the run is marked FINISHED on success and FAILED on any
-exception, Ctrl-C or SIGTERM. Params are flattened to ``group.key`` names so the MLflow compare
-view lines runs up.
+exception, Ctrl-C or SIGTERM (which :mod:`bnash.runtime.signals` turns into an exception). Params
+are flattened to ``group.key`` names so the MLflow compare view lines runs up, and every run is
+tagged with the code's commit (:mod:`bnash.runtime.provenance`).
 
 Runs heal. A SIGKILL (or a crash of the machine) leaves no chance to close a run, so every run
-carries its owner as tags (host, pid and the process's start time) while it is RUNNING, and every
-bnash process that opens a tracking store first marks the RUNNING runs whose owner on this host is
-gone as KILLED, with a ``bnash.healed`` tag saying why (:func:`heal`). The first use of a local
-store happens under a file lock, so parallel jobs on a fresh root do not race to create the tables.
+carries its owner as tags while it is RUNNING (:mod:`bnash.runtime.ownership` writes them and tells
+whether that owner still runs), and every bnash process that opens a tracking store first marks the
+RUNNING runs whose owner on this host is gone as KILLED, with a ``bnash.healed`` tag saying why
+(:func:`heal`). The first use of a local store happens under a file lock, so parallel jobs on a
+fresh root do not race to create the tables, and calls that find SQLite locked are retried.
 """
 
 from __future__ import annotations
 
 import base64
 import contextlib
-import functools
 import os
-import signal
-import socket
-import subprocess
 import time
 import urllib.error
 import urllib.request
@@ -32,7 +30,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from bnash.runtime import procfs
+from bnash.runtime import ownership, provenance
+from bnash.runtime.signals import sigterm_raises
 from bnash.runtime.tracking_server import NO_TELEMETRY, PASSWORD_ENV, USERNAME_ENV, mask_uri
 
 # Before mlflow is imported: MLflow 3 sends usage telemetry from every client unless told not to.
@@ -42,13 +41,9 @@ import mlflow
 from filelock import FileLock
 from mlflow.tracking import MlflowClient
 
-PROJECT_ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_ROOT = PROJECT_ROOT / "mlruns"
+DEFAULT_ROOT = provenance.PROJECT_ROOT / "mlruns"
 _MAX_PARAM_CHARS = 6000  # MLflow's limit on one param value
 _MAX_RUN_NAME_CHARS = 250  # the width of MLflow's runs.name column
-OWNER_HOST_TAG = "bnash.owner_host"  # the machine of the process that holds the run open
-OWNER_PID_TAG = "bnash.owner_pid"  # its pid
-OWNER_ID_TAG = "bnash.owner_id"  # boot id and start time of that process: a reused pid is not the owner
 HEALED_TAG = "bnash.healed"  # why heal() ended the run
 END_REASON_TAG = "bnash.end_reason"  # why a run ended FAILED: the exception, the signal or Ctrl-C
 _LOCK_TIMEOUT_S = 120  # waiting longer for another process's first use of the store means it is stuck
@@ -64,7 +59,6 @@ _artifact_uris: dict[str, str] = {}
 # run id -> the params of a run opened with params_with_metrics, until its first metrics carry them
 _pending_params: dict[str, list[mlflow.entities.Param]] = {}
 _MAX_BATCH_PARAMS = 100  # MLflow takes at most 100 params in one log_batch
-COMMIT_ENV = "BNASH_GIT_COMMIT"  # the driver's commit, for jobs whose shipped copy of the code has no .git
 
 
 def is_server(root: str | Path) -> bool:
@@ -140,7 +134,8 @@ def check_root(root: str | Path) -> None:
 
 
 def _store_lock(root: str | Path) -> contextlib.AbstractContextManager[Any]:
-    """A file lock beside a local store (none for a server, which serialises its own writes)."""
+    """A file lock beside a local store (none for a server, which serialises its own writes). It stays
+    here, a few lines over the filelock package: where it lies and when it is needed are the store's."""
     if is_server(root):
         return contextlib.nullcontext()
     return FileLock(str(Path(root).resolve() / ".mlflow.db.lock"), timeout=_LOCK_TIMEOUT_S)
@@ -163,50 +158,7 @@ def configure(root: str | Path = DEFAULT_ROOT) -> str:
     return uri
 
 
-# --- owners of RUNNING runs, and healing the runs of dead owners ---
-
-
-def _boot_id() -> str:
-    try:
-        return Path("/proc/sys/kernel/random/boot_id").read_text().strip()
-    except OSError:
-        return ""
-
-
-def _process_start(pid: int) -> str | None:
-    """The start time of process ``pid`` in clock ticks since boot; None if it is gone or a zombie;
-    "?" where there is no ``/proc`` (not Linux), if the pid exists at all."""
-    if Path("/proc/self/stat").exists():
-        return procfs.start_time(pid)
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return None
-    except PermissionError:
-        pass
-    return "?"
-
-
-def owner_tags() -> dict[str, str]:
-    """The tags that name this process as the owner of a run."""
-    pid = os.getpid()
-    return {OWNER_HOST_TAG: socket.gethostname(), OWNER_PID_TAG: str(pid),
-            OWNER_ID_TAG: f"{_boot_id()}:{_process_start(pid)}"}
-
-
-def owner_alive(tags: Mapping[str, str]) -> bool | None:
-    """Whether the owner a run's tags name still runs; None when this process cannot tell (no owner
-    tags, as written by older bnash versions, or an owner on another host)."""
-    host, pid, owner_id = tags.get(OWNER_HOST_TAG), tags.get(OWNER_PID_TAG), tags.get(OWNER_ID_TAG)
-    if host is None or pid is None or owner_id is None or not pid.isdigit():
-        return None
-    if host != socket.gethostname():
-        return None
-    boot, _, started = owner_id.partition(":")
-    if boot != _boot_id():
-        return False  # the machine has restarted since
-    now = _process_start(int(pid))
-    return now is not None and (now == started or "?" in (now, started))
+# --- healing the runs of dead owners ---
 
 
 def _heal(root: str | Path) -> list[str]:
@@ -217,11 +169,11 @@ def _heal(root: str | Path) -> list[str]:
         for found in client.search_runs(experiments[i : i + 100], "attributes.status = 'RUNNING'", max_results=_MAX_SEARCH):
             run_id = found.info.run_id
             tags = client.get_run(run_id).data.tags  # fresh: its owner may have just reopened it
-            if owner_alive(tags) is not False:
+            if ownership.owner_alive(tags) is not False:
                 continue
-            why = (f"marked KILLED on {time.strftime('%Y-%m-%d %H:%M:%S')} by pid {os.getpid()}: its owner, pid"
-                   f" {tags[OWNER_PID_TAG]} on {tags[OWNER_HOST_TAG]}, ended without closing it (SIGKILL, crash"
-                   " or power loss)")
+            owner = f"pid {tags[ownership.OWNER_PID_TAG]} on {tags[ownership.OWNER_HOST_TAG]}"
+            why = (f"marked KILLED on {time.strftime('%Y-%m-%d %H:%M:%S')} by pid {os.getpid()}: its owner, {owner},"
+                   " ended without closing it (SIGKILL, crash or power loss)")
             client.set_tag(run_id, HEALED_TAG, why)
             client.set_terminated(run_id, status="KILLED")
             healed.append(run_id)
@@ -263,28 +215,6 @@ def experiment_id(name: str, root: str | Path = DEFAULT_ROOT) -> str:
     return str(found.experiment_id)
 
 
-def git_commit() -> str:
-    """The project's git commit, with ``-dirty`` if the work tree has changes; ``unknown`` outside git.
-    A cluster job's code is a copy without ``.git``: it reports the driver's, from ``BNASH_GIT_COMMIT``."""
-    if os.environ.get(COMMIT_ENV):
-        return os.environ[COMMIT_ENV]
-    return _checkout_commit()
-
-
-@functools.cache  # once a process: a commit made while it runs does not change the code it has loaded
-def _checkout_commit() -> str:
-    try:
-        sha = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=PROJECT_ROOT, capture_output=True, text=True, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=PROJECT_ROOT, capture_output=True, text=True
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    return sha + ("-dirty" if dirty else "")
-
-
 def flatten(config: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
     """``{"a": {"b": 1}}`` -> ``{"a.b": "1"}``; lists become their repr."""
     flat: dict[str, str] = {}
@@ -295,28 +225,6 @@ def flatten(config: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
         else:
             flat[name] = str(value)[:_MAX_PARAM_CHARS]
     return flat
-
-
-class _TerminatedError(Exception):
-    """SIGTERM arrived: unwind so the run is marked FAILED."""
-
-
-@contextlib.contextmanager
-def _sigterm_raises() -> Iterator[None]:
-    try:
-        previous = signal.getsignal(signal.SIGTERM)
-
-        def handler(signum: int, frame: Any) -> None:
-            raise _TerminatedError(f"terminated by signal {signum}")
-
-        signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread (a Ray worker): Ray handles termination there
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def open_run(
@@ -337,7 +245,7 @@ def open_run(
     a run in different calls.
     """
     exp = experiment_id(experiment, root)
-    all_tags = {"git_commit": git_commit(), **(tags or {}), **owner_tags()}
+    all_tags = {"git_commit": provenance.git_commit(), **(tags or {}), **ownership.owner_tags()}
     if parent_run_id is not None:
         all_tags["mlflow.parentRunId"] = parent_run_id
     client = MlflowClient()
@@ -393,7 +301,7 @@ def run(
     run_id = open_run(experiment, run_name, params, tags, root, parent_run_id, resume_run_id, params_with_metrics)
     status = "FAILED"
     try:
-        with _sigterm_raises():
+        with sigterm_raises():
             yield run_id
         status = "FINISHED"
     except BaseException as err:
