@@ -508,6 +508,9 @@ def register_configs() -> None:
     cs.store(name="play_schema", node=PlayConfig)
     cs.store(name="tracking_serve_schema", node=TrackingServeConfig)
     cs.store(name="bias_schema", node=BiasConfig)
+    from bnash.study.schema import register_study_configs  # the study's schemas live with the study
+
+    register_study_configs(cs)
 
 
 @dataclass

@@ -14,12 +14,17 @@ from pathlib import Path
 from typing import IO, Any
 
 
-def write_whole(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
-    """Write ``path`` through ``write(file)`` under a temporary name beside it, then rename it into place."""
+def write_whole(path: str | Path, write: Callable[[IO[bytes]], Any], mode: int = 0o666) -> Path:
+    """Write ``path`` through ``write(file)`` under a temporary name beside it, then rename it into place.
+
+    ``mode`` is the new file's permissions (less the umask) from its first byte on: 0o600 keeps a
+    secret unreadable by others even while it is being written.
+    """
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        with tmp.open("wb") as f:
+        tmp.unlink(missing_ok=True)  # a crashed writer's temporary: O_EXCL below makes the mode apply
+        with os.fdopen(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode), "wb") as f:
             write(f)
         os.replace(tmp, path)
     except BaseException:
@@ -28,6 +33,6 @@ def write_whole(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
     return path
 
 
-def write_text_whole(path: str | Path, text: str) -> Path:
+def write_text_whole(path: str | Path, text: str, mode: int = 0o666) -> Path:
     """:func:`write_whole` of ``text`` as UTF-8."""
-    return write_whole(path, lambda f: f.write(text.encode()))
+    return write_whole(path, lambda f: f.write(text.encode()), mode)

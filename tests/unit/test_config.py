@@ -12,13 +12,14 @@ from omegaconf import OmegaConf
 from bnash import config
 from bnash.bayes_nash.planner import LeafValue
 from bnash.cli import CONF_DIR
+from bnash.study.schema import StudyCommandConfig
 
 SCHEMAS = {
     "data_fetch": config.DataFetchConfig, "data_replay": config.DataReplayConfig, "train_sp": config.PPOTrainConfig,
     "train_ppo_bc": config.PPOTrainConfig, "train_noop": config.PopulationConfig,
     "train_partners": config.TrainPartnersConfig, "train_bc": config.BCTrainConfig, "evaluate": config.EvaluateConfig,
     "experiment": config.ExperimentConfig, "pipeline": config.PipelineConfig, "play": config.PlayConfig,
-    "crossplay": config.CrossplayConfig, "tracking_serve": config.TrackingServeConfig,
+    "crossplay": config.CrossplayConfig, "tracking_serve": config.TrackingServeConfig, "study": StudyCommandConfig,
 }
 
 

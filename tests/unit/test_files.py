@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import stat
 from pathlib import Path
 
 import pytest
@@ -24,3 +26,12 @@ def test_a_file_is_replaced_whole_or_not_at_all(tmp_path: Path) -> None:
     assert [p.name for p in tmp_path.iterdir()] == ["progress.json"]  # and no temporary left behind
     write_text_whole(target, '{"iteration": 2}')
     assert target.read_text() == '{"iteration": 2}'
+
+
+def test_a_private_file_is_never_readable_by_others(tmp_path: Path) -> None:
+    target = tmp_path / "secret.txt"
+    write_text_whole(target, "s3cret", mode=0o600)
+    assert stat.S_IMODE(target.stat().st_mode) == 0o600 and target.read_text() == "s3cret"
+    (tmp_path / f".secret.txt.{os.getpid()}.tmp").write_text("left by a crash")  # mode 0644
+    write_text_whole(target, "again", mode=0o600)
+    assert stat.S_IMODE(target.stat().st_mode) == 0o600 and sorted(p.name for p in tmp_path.iterdir()) == ["secret.txt"]
