@@ -32,6 +32,7 @@ from bnash.config import (
     TrainPartnersConfig,
     register_configs,
 )
+from bnash.study.schema import StudyCommandConfig
 
 CONF_DIR = str(Path(__file__).resolve().parent.parent / "conf")
 
@@ -359,6 +360,30 @@ def tracking_serve(cfg: DictConfig) -> None:
         server.stop()
 
 
+# --- bnash study: the commands around a study's server (bnash/study/); `study run` serves it ---
+
+
+def _study_command(command: str, cfg: DictConfig, run: Callable[[StudyCommandConfig], object]) -> None:
+    """A ``bnash study`` command: the study checked whole (one line if not), then ``run``; a refusal
+    of the study's modules (an existing file, no data yet) ends it in one line."""
+    from bnash.study.store import StudyStoreError
+    from bnash.study.tokens import TokenError
+
+    conf = _to_object(cfg)
+    assert isinstance(conf, StudyCommandConfig)
+    try:
+        run(conf)
+    except (TokenError, StudyStoreError, FileExistsError) as err:
+        sys.exit(f"bnash {command}: {err}")
+
+
+@hydra.main(config_path=CONF_DIR, config_name="study", version_base="1.3")
+def study_tokens(cfg: DictConfig) -> None:
+    from bnash.study.tokens import tokens_command
+
+    _study_command("study tokens", cfg, tokens_command)
+
+
 COMMANDS: dict[tuple[str, ...], tuple[Callable[[], None], str]] = {
     ("data", "fetch"): (data_fetch, "download the 2019 human-human trials into the bnash cache"),
     ("data", "replay"): (data_replay, "replay every logged human transition through the simulator"),
@@ -373,6 +398,8 @@ COMMANDS: dict[tuple[str, ...], tuple[Callable[[], None], str]] = {
     ("train", "bc"): (train_bc, "behaviour-clone the human trials: BC (train split) and H_proxy (test split)"),
     ("tracking", "serve"): (tracking_serve, "a shared MLflow server on PostgreSQL with basic auth, for clusters"),
     ("play",): (play, "play with an agent in the browser, its belief live; records the play split"),
+    # ("study", "run"): the study's web server (consent to completion code), on bnash.study's modules.
+    ("study", "tokens"): (study_tokens, "write a study's single-use participant links (conf/study/<name>.yaml)"),
 }
 
 

@@ -80,3 +80,12 @@ def test_each_bad_value_stops_the_study_in_one_line(changes: dict[str, Any], mes
         _study(**changes)
     assert "\n" not in str(err.value)
 
+
+
+def test_a_bad_study_stops_the_command_before_it_starts(tmp_path: Any, capsys: pytest.CaptureFixture[str]) -> None:
+    from bnash.cli import main
+
+    with pytest.raises(SystemExit) as stop:
+        main(["study", "tokens", "study.layouts=[atlantis]", f"study_dir={tmp_path}"])
+    assert str(stop.value).startswith("bnash study tokens: study 'example': unknown layout 'atlantis'")
+    assert "\n" not in str(stop.value) and not list(tmp_path.iterdir())
