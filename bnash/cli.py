@@ -365,15 +365,19 @@ def tracking_serve(cfg: DictConfig) -> None:
 
 def _study_command(command: str, cfg: DictConfig, run: Callable[[StudyCommandConfig], object]) -> None:
     """A ``bnash study`` command: the study checked whole (one line if not), then ``run``; a refusal
-    of the study's modules (an existing file, no data yet) ends it in one line."""
+    of the study's modules (an existing file, no data yet, a tracking root it cannot write) ends it
+    in one line."""
+    from bnash.data.trials import HumanDataError
+    from bnash.study.analyze import StudyAnalysisError
     from bnash.study.store import StudyStoreError
     from bnash.study.tokens import TokenError
+    from bnash.tracking import TrackingError
 
     conf = _to_object(cfg)
     assert isinstance(conf, StudyCommandConfig)
     try:
         run(conf)
-    except (TokenError, StudyStoreError, FileExistsError) as err:
+    except (TokenError, StudyStoreError, StudyAnalysisError, HumanDataError, TrackingError, FileExistsError) as err:
         sys.exit(f"bnash {command}: {err}")
 
 
@@ -382,6 +386,20 @@ def study_tokens(cfg: DictConfig) -> None:
     from bnash.study.tokens import tokens_command
 
     _study_command("study tokens", cfg, tokens_command)
+
+
+@hydra.main(config_path=CONF_DIR, config_name="study", version_base="1.3")
+def study_export(cfg: DictConfig) -> None:
+    from bnash.study.export import export_command
+
+    _study_command("study export", cfg, export_command)
+
+
+@hydra.main(config_path=CONF_DIR, config_name="study", version_base="1.3")
+def study_analyze(cfg: DictConfig) -> None:
+    from bnash.study.analyze import analyze_command
+
+    _study_command("study analyze", cfg, analyze_command)
 
 
 COMMANDS: dict[tuple[str, ...], tuple[Callable[[], None], str]] = {
@@ -400,6 +418,8 @@ COMMANDS: dict[tuple[str, ...], tuple[Callable[[], None], str]] = {
     ("play",): (play, "play with an agent in the browser, its belief live; records the play split"),
     # ("study", "run"): the study's web server (consent to completion code), on bnash.study's modules.
     ("study", "tokens"): (study_tokens, "write a study's single-use participant links (conf/study/<name>.yaml)"),
+    ("study", "export"): (study_export, "a study's sessions, games and answers as CSVs, with a data dictionary"),
+    ("study", "analyze"): (study_analyze, "a study's returns and answers per condition, paired tests, order effects"),
 }
 
 

@@ -1,5 +1,6 @@
 """Every figure bnash draws, in one module (matplotlib, Agg): training curves, the human models'
-confusion matrices, belief traces, the results bar charts and the cross-play heatmap.
+confusion matrices, belief traces, the results bar charts, the cross-play heatmap, and a user
+study's paired returns and Likert answers.
 
 Neutral ground: ``train/`` and ``evaluate/`` both import it, and it imports neither.
 """
@@ -15,6 +16,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.ticker import FuncFormatter
 
 from bnash.env import constants as C
 
@@ -332,6 +334,78 @@ def crossplay_heatmap_png(mean: np.ndarray, stderr: np.ndarray, agents: Sequence
     ax.set_ylabel("agent")
     ax.set_title("\n".join(textwrap.wrap(title, width=int(fig.get_figwidth() * 9))), fontsize=10)
     fig.colorbar(image, ax=ax, label="sparse team return per episode")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def paired_values_png(values: np.ndarray, conditions: Sequence[str], path: str | Path, title: str,
+                      ylabel: str = "team return per game (sparse)") -> Path:
+    """A within-subject comparison: ``values[p, c]`` (``(P, C)``, NaN where missing) is participant
+    p's value in condition c. Each participant's values are grey points joined by a line (their
+    pairing across conditions); each condition's mean ± standard error is drawn over them."""
+    path = Path(path)
+    fig, ax = plt.subplots(figsize=(max(4.0, 1.6 * len(conditions) + 1.5), 4))
+    x = np.arange(len(conditions))
+    rng = np.random.default_rng(0)  # a fixed jitter, so that the same data draws the same figure
+    for row in values:
+        shown = np.isfinite(row)
+        jitter = rng.uniform(-0.04, 0.04)
+        ax.plot(x[shown] + jitter, row[shown], "-o", color="0.6", lw=0.8, ms=3, alpha=0.7, zorder=1)
+    for c in range(len(conditions)):
+        col = values[:, c][np.isfinite(values[:, c])]
+        if col.size:
+            err = col.std(ddof=1) / np.sqrt(col.size) if col.size > 1 else 0.0
+            ax.errorbar(c, col.mean(), yerr=err, fmt="s", color=plt.get_cmap("tab10")(c % 10), ms=8, capsize=6,
+                        lw=2, zorder=2)
+            ax.text(c + 0.12, col.mean(), f"{col.mean():.1f}", va="center", fontsize=8)
+    ax.set_xticks(x, [textwrap.fill(c, 16) for c in conditions])
+    ax.set_xlim(-0.5, len(conditions) - 0.5)
+    ax.set_ylabel(ylabel)
+    ax.set_title("\n".join(textwrap.wrap(title, width=int(fig.get_figwidth() * 9))), fontsize=10)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def likert_diverging_png(counts: Mapping[str, Mapping[str, Sequence[int]]], point_labels: Mapping[str, Sequence[str]],
+                         path: str | Path, title: str) -> Path:
+    """Likert answers as diverging stacked bars: ``counts[question][condition]`` is the number of
+    answers at each point of the question's scale, low to high; ``point_labels[question]`` names the
+    points. One panel per question, one bar per condition, as shares of its answers: the points below
+    the scale's middle extend left of 0, those above it right, and the middle point of an odd scale
+    straddles 0 (Heiberger and Robbins, "Design of diverging stacked bar charts for Likert scales", 2014)."""
+    path = Path(path)
+    questions = list(counts)
+    rows = sum(len(counts[q]) for q in questions)
+    fig, axes = plt.subplots(len(questions), 1, figsize=(8, 1.2 + 0.45 * rows + 0.6 * len(questions)), squeeze=False)
+    for ax, question in zip(axes[:, 0], questions, strict=True):
+        labels = list(point_labels[question])
+        colours = list(plt.get_cmap("RdBu")(np.linspace(0.1, 0.9, len(labels))))
+        if len(labels) % 2:
+            colours[len(labels) // 2] = (0.78, 0.78, 0.78, 1.0)  # the neutral point grey, not white on white
+        conditions = list(counts[question])
+        for y, condition in enumerate(conditions):
+            n = np.asarray(counts[question][condition], dtype=float)
+            share = n / n.sum() if n.sum() else n
+            half = len(labels) // 2
+            middle = share[half] / 2 if len(labels) % 2 else 0.0
+            left = -(share[:half].sum() + middle)  # where the bar starts: every point below the middle to the left
+            for k, width in enumerate(share):
+                ax.barh(y, width, left=left, color=colours[k], edgecolor="white", lw=0.5,
+                        label=labels[k] if y == 0 else None)
+                left += width
+        ax.axvline(0, color="k", lw=0.8)
+        ax.set_yticks(range(len(conditions)), conditions, fontsize=8)
+        ax.invert_yaxis()  # the first condition on top, as the tables list them
+        ax.set_xlim(-1, 1)
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{abs(v):.0%}"))
+        ax.set_title(question, fontsize=9, loc="left")
+        ax.legend(fontsize=6, ncol=len(labels), loc="upper center", bbox_to_anchor=(0.5, -0.25), frameon=False)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
