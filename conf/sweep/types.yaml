@@ -1,9 +1,10 @@
 # @package _global_
 # Sweep the type set (the configs of conf/types/) against both partners: the paper's pairs, larger
 # sets with more noop rates, and the partner-population sets (one type per member, one mixture type
-# per family, and the population plus PPO_BC): 7 x 2 = 14 jobs of 5 seeds x 40 episodes (200 episodes
-# a job). The population sets need cramped_room's population models (bnash pipeline
-# population.enabled=true; shipped for seeds 0-4). Size: see benchmarks/results/sweeps/types/.
+# per family, and the population plus PPO_BC): 7 x 2 = 14 jobs of 5 seeds x 20 episodes (100 episodes
+# a job; with H_proxy the training seeds' spread, not the episodes, sets the errors). The population
+# sets need cramped_room's population models (bnash pipeline population.enabled=true; shipped for
+# seeds 0-4). Size: see benchmarks/results/sweeps/types/.
 defaults:
   - override /hydra/launcher: bnash_ray
   - override /hydra/sweeper: bnash_basic  # composes once per choice of config groups, not per job, before the first
@@ -25,7 +26,7 @@ hydra:
       results_dir: null
       overwrite: false  # true: replace the results results_dir already holds (else refused)
 seeds: [0, 1, 2, 3, 4]  # episode seeds (seed s plays training seed s's models; cramped_room ships seeds 0-4)
-episodes_per_seed: 40  # per seed, half in each player position: sizes the sweep (see the top)
+episodes_per_seed: 20  # per seed, half in each player position: sizes the sweep (see the top)
 parallel: false
 gif: false
 tracking:
