@@ -20,6 +20,7 @@ from hydra.core.config_store import ConfigStore
 from bnash.bayes_nash.agent import Ablation, BayesNashSettings, Planning
 from bnash.bayes_nash.planner import Equilibrium, LeafValue, TypeSelection
 from bnash.env.layouts import STUDY_LAYOUTS
+from bnash.env.observations import Observation, check_kind
 
 
 @dataclass
@@ -47,8 +48,11 @@ class EnvConfig:
 
     layout: str = "cramped_room"  # a layout name (2019 aliases accepted) or a .layout path
     horizon_steps: int = 400  # steps per episode, as in the 2019 study
-    observation: str = "features"  # features (compact, MLP), grid (lossless planes, CNN), featurize_2019 (MLP)
+    observation: Observation = Observation.features  # features (compact, MLP), grid (lossless planes, CNN), featurize_2019 (MLP)
     shuffle_positions: bool = True  # swap the two seats with probability 0.5 per episode
+
+    def __post_init__(self) -> None:
+        self.observation = check_kind(self.observation, "env.observation")  # a Python caller may give the string
 
     def check(self, key: str = "env") -> None:
         """Raise ValueError naming a bad value and what is allowed (the layout and the observation

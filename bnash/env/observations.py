@@ -17,6 +17,7 @@ was trained on; :func:`check_observation` turns a mismatch into an error naming 
 from __future__ import annotations
 
 from collections.abc import Callable
+from enum import StrEnum
 from typing import Final
 
 import numpy as np
@@ -27,18 +28,31 @@ from bnash.env.featurize import NUM_FEATURES_2019, Featurizer2019
 from bnash.env.layouts import Layout
 from bnash.env.state import BatchState
 
-OBSERVATION_KINDS: Final = ("features", "grid", "featurize_2019", "featurize_2019_counters")
-_COUNTER_GOALS: Final = {"featurize_2019": "none", "featurize_2019_counters": "all"}
+
+class Observation(StrEnum):
+    """The observation kinds (the table above); a config's ``observation`` is one of them."""
+
+    features = "features"  # bnash's compact features
+    grid = "grid"  # the lossless grid planes
+    featurize_2019 = "featurize_2019"  # the 2019 featurize_state without counter goals
+    featurize_2019_counters = "featurize_2019_counters"  # the same with every counter a motion goal
 
 
-def check_kind(kind: str, what: str = "observation") -> str:
-    if kind not in OBSERVATION_KINDS:
-        raise ValueError(f"{what} must be one of {list(OBSERVATION_KINDS)}, got {kind!r}")
-    return kind
+OBSERVATION_KINDS: Final = tuple(kind.value for kind in Observation)
+_COUNTER_GOALS: Final = {Observation.featurize_2019: "none", Observation.featurize_2019_counters: "all"}
+
+
+def check_kind(kind: str, what: str = "observation") -> Observation:
+    """``kind`` as an :class:`Observation`, else ValueError naming ``what`` and the kinds."""
+    try:
+        return Observation(kind)
+    except ValueError:
+        raise ValueError(f"{what} must be one of {list(OBSERVATION_KINDS)}, got {kind!r}") from None
 
 
 def check_observation(expected: str, got: str, what: str) -> None:
     """Refuse ``what``, made for observations ``got``, where ``expected`` observations are given."""
+    expected, got = str(expected), str(got)  # an Observation's repr would name its class
     if expected != got:
         raise ValueError(f"{what} was trained on {got!r} observations, but this run gives it {expected!r};"
                          f" retrain it with observation={expected!r} or use a model trained on {expected!r}")
@@ -56,8 +70,8 @@ class Observer:
         self.kind = check_kind(kind)
         self.layout = layout
         encode: Callable[..., np.ndarray]
-        if kind in _COUNTER_GOALS:
-            featurizer = Featurizer2019(layout, _COUNTER_GOALS[kind])  # type: ignore[arg-type]
+        if self.kind in _COUNTER_GOALS:
+            featurizer = Featurizer2019(layout, _COUNTER_GOALS[self.kind])  # type: ignore[arg-type]
             self.shape: tuple[int, ...] = (NUM_FEATURES_2019,)
             encode = featurizer.features
         else:

@@ -48,8 +48,9 @@ class EncodingSpec:
     history: str = "none"  # "prev_action": the observation ends with the one-hot of the own previous action
 
     def to_dict(self) -> dict[str, Any]:
-        return {"observation": self.observation, "layout": self.layout, "horizon_steps": self.horizon_steps,
-                "history": self.history}
+        # Plain strings, not enum members: policy files are read with weights_only, which unpickles no classes.
+        return {"observation": str(self.observation), "layout": self.layout, "horizon_steps": self.horizon_steps,
+                "history": str(self.history)}
 
 
 @dataclass

@@ -48,6 +48,7 @@ class NetSpec:
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
+        d["observation"] = str(self.observation)  # a plain string: policy files are read with weights_only
         d["obs_shape"], d["hidden"], d["conv_filters"] = list(self.obs_shape), list(self.hidden), list(self.conv_filters)
         return d
 

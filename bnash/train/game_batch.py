@@ -165,7 +165,7 @@ class GameBatch:
         self._partners = [load_policy(p) for p in self.settings.partner_policies]
         self._partner_weights = np.asarray(self.settings.partner_weights, dtype=np.float64)
         # One observer per observation kind the partners read (the learner's own where they match).
-        self._observers = {env.observation: self.observer}
+        self._observers: dict[str, Observer] = {env.observation: self.observer}
         for partner in self._partners:
             kind = partner.encoding.observation
             if kind not in self._observers:

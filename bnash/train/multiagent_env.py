@@ -59,7 +59,7 @@ from ray.rllib.utils.typing import MultiAgentDict
 from bnash.env import constants as C
 from bnash.env.dynamics import InvalidActionError, kernel_args, step_inplace
 from bnash.env.layouts import Layout, LayoutError, load_layout
-from bnash.env.observations import OBSERVATION_KINDS, Observer
+from bnash.env.observations import OBSERVATION_KINDS, Observation, Observer, check_kind
 from bnash.env.state import TIMESTEP, BatchState, start_state
 
 AGENT_IDS: tuple[str, str] = ("agent_0", "agent_1")
@@ -91,8 +91,8 @@ class EnvSettings:
 
     layout: str
     horizon_steps: int = C.DEFAULT_HORIZON_STEPS
-    observation: str = "features"
-    partner_observation: str | None = None
+    observation: Observation = Observation.features
+    partner_observation: Observation | None = None
     partner_share: float | None = None
     shaping_factor: float = 1.0
     shuffle_positions: bool = True
@@ -121,13 +121,14 @@ def parse_env_config(config: Mapping[str, Any]) -> EnvSettings:
     horizon = config.get("horizon_steps", C.DEFAULT_HORIZON_STEPS)
     if not _is_int(horizon) or horizon < 1:
         raise ValueError(f"env config 'horizon_steps' must be an integer >= 1, got {horizon!r}")
-    observation = config.get("observation", "features")
-    if observation not in OBSERVATION_KINDS:
-        raise ValueError(f"env config 'observation' must be one of {list(OBSERVATION_KINDS)}, got {observation!r}")
+    observation = check_kind(config.get("observation", Observation.features), "env config 'observation'")
     partner_observation = config.get("partner_observation")
-    if partner_observation is not None and partner_observation not in OBSERVATION_KINDS:
-        raise ValueError(f"env config 'partner_observation' must be None or one of {list(OBSERVATION_KINDS)},"
-                         f" got {partner_observation!r}")
+    if partner_observation is not None:
+        try:
+            partner_observation = Observation(partner_observation)
+        except ValueError:
+            raise ValueError(f"env config 'partner_observation' must be None or one of {list(OBSERVATION_KINDS)},"
+                             f" got {partner_observation!r}") from None
     partner_share = config.get("partner_share")
     if partner_share is not None:
         partner_share = check_share(partner_share, "env config 'partner_share'")
@@ -140,8 +141,8 @@ def parse_env_config(config: Mapping[str, Any]) -> EnvSettings:
     return EnvSettings(
         layout=os.fspath(layout),
         horizon_steps=int(horizon),
-        observation=str(observation),
-        partner_observation=None if partner_observation is None else str(partner_observation),
+        observation=observation,
+        partner_observation=partner_observation,
         partner_share=partner_share,
         shaping_factor=check_shaping_factor(config.get("shaping_factor", 1.0), "env config 'shaping_factor'"),
         shuffle_positions=bool(shuffle),
@@ -211,7 +212,7 @@ class OvercookedMultiAgentEnv(MultiAgentEnv):
                                           else Observer(self.layout, partner_kind, self.horizon_steps))
         except LayoutError as err:
             raise ValueError(f"env config 'observation': {err}") from err
-        spaces = {role: gym.spaces.Box(*obs.bounds, obs.shape, np.uint8 if obs.kind == "grid" else np.float32)
+        spaces = {role: gym.spaces.Box(*obs.bounds, obs.shape, np.uint8 if obs.kind == Observation.grid else np.float32)
                   for role, obs in self._observers.items()}
         self._role = {"agent_0": "learner", "agent_1": "partner", SELF_PLAY_TWIN: "learner"}
         ids = [str(aid) for aid in self.possible_agents]

@@ -12,7 +12,7 @@ from pathlib import Path
 from bnash import tracking
 from bnash.config import PartnerKind, PPOTrainConfig, Runner
 from bnash.env.layouts import load_layout
-from bnash.env.observations import OBSERVATION_KINDS, check_observation
+from bnash.env.observations import Observation, check_observation
 from bnash.policies.artifact import PolicyArtifactError, load_policy
 from bnash.runtime.ray_session import check_ray_config
 from bnash.train.game_batch import check_weights
@@ -52,8 +52,6 @@ def check_config(cfg: PPOTrainConfig, pending: Collection[str] = ()) -> None:
             f"train.minibatch_size ({cfg.train.minibatch_size}) must not exceed"
             f" train.train_batch_size ({cfg.train.train_batch_size})"
         )
-    if cfg.env.observation not in OBSERVATION_KINDS:
-        raise TrainingError(f"env.observation must be one of {list(OBSERVATION_KINDS)}, got {cfg.env.observation!r}")
     if cfg.train.runner not in list(Runner):
         raise TrainingError(f"train.runner must be one of {[str(r) for r in Runner]}, got {cfg.train.runner!r}")
     if cfg.partner.kind not in ("self_play", "fixed", "population"):
@@ -194,7 +192,7 @@ def _check_numbers(cfg: PPOTrainConfig) -> None:
             raise TrainingError(f"train.{name} must be {allowed}, got {value}")
     if not cfg.model.hidden or min(cfg.model.hidden) < 1:
         raise TrainingError(f"model.hidden must list positive layer widths, got {list(cfg.model.hidden)}")
-    if cfg.env.observation == "grid" and (not cfg.model.conv_filters or min(cfg.model.conv_filters) < 1):
+    if cfg.env.observation == Observation.grid and (not cfg.model.conv_filters or min(cfg.model.conv_filters) < 1):
         raise TrainingError(f"model.conv_filters must list positive filter counts, got {list(cfg.model.conv_filters)}")
     if cfg.torch_threads < 1:
         raise TrainingError(f"torch_threads must be at least 1, got {cfg.torch_threads}")
