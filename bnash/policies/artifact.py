@@ -16,6 +16,7 @@ A policy file (``.pt``) is a dict of plain values and tensors, read with
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +39,21 @@ class PolicyArtifactError(ValueError):
     """A policy file is missing, corrupt or of another format."""
 
 
+class History(StrEnum):
+    """What a policy sees of the past besides the state (``EncodingSpec.history``)."""
+
+    none = "none"  # the state alone
+    prev_action = "prev_action"  # the observation ends with the one-hot of the player's own previous action
+
+
+def check_history(history: str, what: str = "history") -> History:
+    """``history`` as a :class:`History`, else ValueError naming ``what`` and the kinds."""
+    try:
+        return History(history)
+    except ValueError:
+        raise ValueError(f"{what} must be one of {[h.value for h in History]}, got {history!r}") from None
+
+
 @dataclass(frozen=True)
 class EncodingSpec:
     """How a policy turns a state into its observation."""
@@ -45,7 +61,7 @@ class EncodingSpec:
     observation: str
     layout: str
     horizon_steps: int = 400
-    history: str = "none"  # "prev_action": the observation ends with the one-hot of the own previous action
+    history: str = History.none  # prev_action: the observation ends with the one-hot of the own previous action
 
     def to_dict(self) -> dict[str, Any]:
         # Plain strings, not enum members: policy files are read with weights_only, which unpickles no classes.
@@ -79,9 +95,7 @@ class TorchPolicy(Policy):
         self.layout_name = self.encoding.layout
         self.net.eval()
         self.observer = Observer(load_layout(self.encoding.layout), self.encoding.observation, self.encoding.horizon_steps)
-        if self.encoding.history not in ("none", "prev_action"):
-            raise ValueError(f"unknown history {self.encoding.history!r}; known: 'none', 'prev_action'")
-        self.history_free = self.encoding.history == "none"
+        self.history_free = check_history(self.encoding.history, "encoding.history") == History.none
         self._previous: dict[int, np.ndarray] = {}  # seat -> (B,) own previous action (history models)
 
     def reset(self) -> None:

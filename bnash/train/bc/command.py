@@ -22,12 +22,11 @@ from bnash.data.trials import ALL_SPLITS, load_trials
 from bnash.data.trials import human_seats as trial_human_seats
 from bnash.env.layouts import load_layout
 from bnash.env.observations import Observer, check_kind
-from bnash.policies.artifact import EncodingSpec, TorchPolicy, load_policy, save_policy
+from bnash.policies.artifact import EncodingSpec, TorchPolicy, check_history, load_policy, save_policy
 from bnash.train.bc import report
 from bnash.train.bc.data import (
     BCDataset,
     ValidationSplit,
-    check_history,
     concat_datasets,
     human_dataset,
     split_validation,

@@ -34,16 +34,10 @@ from bnash.data.trials import BOTH_SEATS, HumanDataError, Trials
 from bnash.env import constants as C
 from bnash.env.observations import Observer
 from bnash.env.state import TIMESTEP, BatchState
+from bnash.policies.artifact import History, check_history
 
-HISTORY_KINDS: Final = ("none", "prev_action")
 #: Below this many games a split holds out rows (the tail of every game) instead of whole games.
 MIN_GAMES_FOR_GAME_SPLIT: Final = 3
-
-
-def check_history(history: str) -> str:
-    if history not in HISTORY_KINDS:
-        raise ValueError(f"history must be one of {list(HISTORY_KINDS)}, got {history!r}")
-    return history
 
 
 @dataclass(frozen=True)
@@ -94,12 +88,12 @@ def human_dataset(
     folded modulo ``horizon_steps`` before encoding, so a time-left feature (compact features) takes
     the values the policy meets in play rather than sitting at 0 for two thirds of the data.
     """
-    check_history(history)
+    history = check_history(history)
     data = trials.state.copy()
     data[:, TIMESTEP] = trials.step % horizon_steps
     obs = Observer(trials.layout, observation, horizon_steps).encode(BatchState(trials.layout, data))  # (N, 2, F)
     seats = [obs[:, 0], obs[:, 1]]
-    if history == "prev_action":
+    if history == History.prev_action:
         onehot = np.eye(C.NUM_ACTIONS, dtype=np.float32)[previous_actions(trials)]  # (N, 2, 6)
         seats = [np.concatenate([seats[i], onehot[:, i]], axis=1) for i in range(2)]
     n = trials.num_transitions
