@@ -70,7 +70,7 @@ def data_fetch(cfg: DictConfig) -> None:
 def data_replay(cfg: DictConfig) -> None:
     from bnash.data.fetch import check_layouts
     from bnash.data.replay import replay
-    from bnash.data.trials import ALL_SPLITS, PLAY_SPLIT, HumanDataError, load_trials, read_manifest
+    from bnash.data.trials import PLAY_SPLIT, HumanDataError, load_trials, read_manifest
     from bnash.env.layouts import load_layout
 
     conf = _to_object(cfg)
@@ -78,9 +78,6 @@ def data_replay(cfg: DictConfig) -> None:
     exact = True
     try:
         check_layouts(conf.layouts)  # every name before the first replay
-        unknown = [s for s in conf.splits if s not in ALL_SPLITS]
-        if unknown or not conf.splits:
-            raise HumanDataError(f"splits must list some of {', '.join(ALL_SPLITS)}, got {list(conf.splits)}")
         for split in conf.splits:
             for layout in conf.layouts:
                 if split == PLAY_SPLIT and PLAY_SPLIT not in read_manifest(conf.data_dir)["layouts"].get(

@@ -19,6 +19,7 @@ from hydra.core.config_store import ConfigStore
 
 from bnash.bayes_nash.agent import Ablation, BayesNashSettings, Planning
 from bnash.bayes_nash.planner import Equilibrium, LeafValue, TypeSelection
+from bnash.data.trials import ALL_SPLITS, SPLITS, Split
 from bnash.env.layouts import STUDY_LAYOUTS
 from bnash.env.observations import Observation, check_kind
 
@@ -39,7 +40,13 @@ class DataReplayConfig:
 
     data_dir: str = "data"  # folder of the human-data cache
     layouts: list[str] = field(default_factory=lambda: list(STUDY_LAYOUTS))  # layouts to replay
-    splits: list[str] = field(default_factory=lambda: ["train", "test"])  # splits to replay
+    # Names of Split, as strings checked below: a bad name and an empty list get the same one line,
+    # "splits must list some of train, test, play, got [...]".
+    splits: list[str] = field(default_factory=lambda: list(SPLITS))  # splits to replay
+
+    def __post_init__(self) -> None:
+        if not self.splits or any(s not in ALL_SPLITS for s in self.splits):
+            raise ValueError(f"splits must list some of {', '.join(ALL_SPLITS)}, got {list(self.splits)}")
 
 
 @dataclass
@@ -295,7 +302,7 @@ class BCTrainConfig:
     which: list[str] = field(default_factory=lambda: ["bc", "h_proxy"])  # bc: train split; h_proxy: test split
     torch_threads: int = 1  # torch threads (2 cores are shared by everything)
     overwrite: bool = False  # replace existing files in export_dir
-    splits: list[str] | None = None  # BC's splits, mixed, e.g. [train, play]; None: train (H_proxy: always test)
+    splits: list[Split] | None = None  # BC's splits, mixed, e.g. [train, play]; None: train (H_proxy: always test)
     init_from: str | None = None  # fine-tune BC from this policy file's weights (its encoding must match)
 
 

@@ -23,8 +23,9 @@ import ast
 import functools
 import json
 from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Final
 
 import numpy as np
 from filelock import FileLock
@@ -36,9 +37,19 @@ from bnash.files import write_text_whole, write_whole
 
 CACHE_FORMAT = "bnash-human-trials"
 CACHE_VERSION = 1
-SPLITS = ("train", "test")  # the 2019 study's splits, fetched by `bnash data fetch`
-PLAY_SPLIT = "play"  # games recorded by `bnash play`: one person with an agent
-ALL_SPLITS = (*SPLITS, PLAY_SPLIT)
+
+
+class Split(StrEnum):
+    """The splits of the cache."""
+
+    train = "train"  # the 2019 study's train split (BC's people), fetched by `bnash data fetch`
+    test = "test"  # the 2019 study's test split (other people: H_proxy's, for evaluation only), fetched too
+    play = "play"  # games recorded by `bnash play`: one person with an agent
+
+
+SPLITS: Final = (Split.train.value, Split.test.value)  # the 2019 study's splits, fetched by `bnash data fetch`
+PLAY_SPLIT: Final = Split.play.value
+ALL_SPLITS: Final = tuple(split.value for split in Split)
 BOTH_SEATS = -1  # human_seats() of a row whose two players were both people (the 2019 trials)
 
 _DIRECTION_TO_ACTION = {delta: i for i, delta in enumerate(C.DIRECTION_DELTAS)} | {(0, 0): C.STAY}

@@ -97,7 +97,7 @@ def check_config(cfg: BCTrainConfig) -> None:
         bad = [s for s in cfg.splits if s not in ALL_SPLITS or s == MODEL_SPLITS["h_proxy"]]
         if not cfg.splits or bad or len(set(cfg.splits)) != len(cfg.splits):
             raise ValueError(f"splits must list distinct splits among {[s for s in ALL_SPLITS if s != 'test']}, got"
-                             f" {list(cfg.splits)} (the test split's people are H_proxy's: evaluation only)")
+                             f" {[str(s) for s in cfg.splits]} (the test split's people are H_proxy's: evaluation only)")
     _check_init(cfg, layout.name)
     Observer(layout, cfg.observation)  # a layout the 2019 features cannot handle fails here
     for model in cfg.which:
