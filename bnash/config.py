@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Any
+from typing import Any, TypeVar
 
 from hydra.core.config_store import ConfigStore
 
@@ -22,6 +22,17 @@ from bnash.bayes_nash.planner import Equilibrium, LeafValue, TypeSelection
 from bnash.data.trials import ALL_SPLITS, SPLITS, Split
 from bnash.env.layouts import STUDY_LAYOUTS
 from bnash.env.observations import Observation, check_kind
+
+E = TypeVar("E", bound=StrEnum)
+
+
+def enum_member(kind: type[E], value: str, key: str) -> E:
+    """``value`` as a member of ``kind``, else ValueError naming ``key`` and the members. OmegaConf hands
+    a schema its members already; a Python caller may give the string."""
+    try:
+        return kind(value)
+    except ValueError:
+        raise ValueError(f"{key} must be one of {[m.value for m in kind]}, got {value!r}") from None
 
 
 @dataclass
@@ -109,6 +120,9 @@ class PPOSettings:
     num_envs_per_env_runner: int = 8  # games per actor, stepped together
     num_cpus_per_env_runner: float = 1.0  # Ray CPUs reserved per actor
 
+    def __post_init__(self) -> None:
+        self.runner = enum_member(Runner, self.runner, "train.runner")
+
 
 class PartnerKind(StrEnum):
     """Who a PPO learner trains with."""
@@ -131,6 +145,9 @@ class PartnerConfig:
     # Carroll et al.'s PPO_BC schedule: [[env_steps, share], ...], piecewise linear, the share of
     # episodes played with the partner (the rest are self-play); empty: the partner in every episode.
     share_schedule: list[Any] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.kind = enum_member(PartnerKind, self.kind, "partner.kind")
 
 
 class BiasEvent(StrEnum):

@@ -52,10 +52,6 @@ def check_config(cfg: PPOTrainConfig, pending: Collection[str] = ()) -> None:
             f"train.minibatch_size ({cfg.train.minibatch_size}) must not exceed"
             f" train.train_batch_size ({cfg.train.train_batch_size})"
         )
-    if cfg.train.runner not in list(Runner):
-        raise TrainingError(f"train.runner must be one of {[str(r) for r in Runner]}, got {cfg.train.runner!r}")
-    if cfg.partner.kind not in ("self_play", "fixed", "population"):
-        raise TrainingError(f"partner.kind must be 'self_play', 'fixed' or 'population', got {cfg.partner.kind!r}")
     _check_share_schedule(cfg)
     _check_population_partner(cfg)
     _check_bias_and_snapshots(cfg)
