@@ -18,7 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 import torch
@@ -52,6 +52,16 @@ def check_history(history: str, what: str = "history") -> History:
         return History(history)
     except ValueError:
         raise ValueError(f"{what} must be one of {[h.value for h in History]}, got {history!r}") from None
+
+
+class HumanModel(StrEnum):
+    """The kinds of the cloned human models (``bnash train bc``), whose value heads are never trained."""
+
+    bc = "bc"  # fitted on the train split: a partner to train and play with
+    h_proxy = "h_proxy"  # fitted on the test split, other people: for evaluation only
+
+
+HUMAN_MODEL_KINDS: Final = tuple(model.value for model in HumanModel)
 
 
 @dataclass(frozen=True)
@@ -118,7 +128,7 @@ class TorchPolicy(Policy):
     @property
     def has_critic(self) -> bool:
         """Whether the value head was trained: PPO exports yes, cloned human models never."""
-        return self.kind not in ("bc", "h_proxy")
+        return self.kind not in HUMAN_MODEL_KINDS
 
     def value(self, state: BatchState, seat: int) -> np.ndarray:
         """``(B,)`` the critic's value of each game for the player in ``seat`` (PPO: the team's

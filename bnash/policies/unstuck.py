@@ -28,11 +28,10 @@ import numpy as np
 
 from bnash.env import constants as C
 from bnash.env.state import BatchState
-from bnash.policies.artifact import TorchPolicy, load_policy
+from bnash.policies.artifact import HUMAN_MODEL_KINDS, TorchPolicy, load_policy
 from bnash.policies.base import Policy, sample_actions
 
 DEFAULT_STUCK_WINDOW = 3  # the 2019 ``stuck_time``: steps without a change of position or orientation
-HUMAN_MODEL_KINDS = ("bc", "h_proxy")  # kinds that play with the rule unless their file says otherwise
 
 
 @dataclass
@@ -149,5 +148,6 @@ def load_human_model(
     """
     policy = load_policy(path, greedy=greedy)
     if unstuck is None:
+        # The human models play with the rule unless their file says otherwise.
         unstuck = bool(policy.metadata.get("unstuck", policy.kind in HUMAN_MODEL_KINDS))
     return UnstuckPolicy(policy, window) if unstuck else policy
