@@ -212,7 +212,6 @@ def _check_evaluation(conf: EvaluateConfig | ExperimentConfig | CrossplayConfig)
     from bnash import tracking
     from bnash.runtime.ray_session import check_ray_config
 
-    conf.env.check()
     check_ray_config(conf.ray)
     tracking.check_root(conf.tracking.root)
 

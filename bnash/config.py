@@ -11,9 +11,10 @@ refuses a bad one while composing, naming the value and the ones allowed.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Any, TypeVar
+from typing import Any, Final, TypeVar
 
 from hydra.core.config_store import ConfigStore
 
@@ -22,6 +23,7 @@ from bnash.bayes_nash.planner import Equilibrium, LeafValue, TypeSelection
 from bnash.data.trials import ALL_SPLITS, SPLITS, Split
 from bnash.env.layouts import STUDY_LAYOUTS
 from bnash.env.observations import Observation, check_kind
+from bnash.policies.artifact import HUMAN_MODEL_KINDS, check_history
 
 E = TypeVar("E", bound=StrEnum)
 
@@ -33,6 +35,18 @@ def enum_member(kind: type[E], value: str, key: str) -> E:
         return kind(value)
     except ValueError:
         raise ValueError(f"{key} must be one of {[m.value for m in kind]}, got {value!r}") from None
+
+
+def check_positive_number(value: float, key: str) -> None:
+    """A learning rate, a clip, a CPU share: a finite number > 0 (a negative learning rate would train)."""
+    if not (value > 0 and math.isfinite(value)):
+        raise ValueError(f"{key} must be a positive number, got {value}")
+
+
+def check_widths(widths: list[int], key: str, what: str = "layer widths") -> None:
+    """A network's layer widths or filter counts: at least one, each >= 1."""
+    if not widths or min(widths) < 1:
+        raise ValueError(f"{key} must list positive {what}, got {list(widths)}")
 
 
 @dataclass
@@ -70,13 +84,10 @@ class EnvConfig:
     shuffle_positions: bool = True  # swap the two seats with probability 0.5 per episode
 
     def __post_init__(self) -> None:
-        self.observation = check_kind(self.observation, "env.observation")  # a Python caller may give the string
-
-    def check(self, key: str = "env") -> None:
-        """Raise ValueError naming a bad value and what is allowed (the layout and the observation
-        are checked by their users)."""
+        # The layout is checked by its users (load_layout lists the known ones).
         if self.horizon_steps < 1:
-            raise ValueError(f"{key}.horizon_steps must be a positive number of steps, got {self.horizon_steps}")
+            raise ValueError(f"env.horizon_steps must be a positive number of steps, got {self.horizon_steps}")
+        self.observation = check_kind(self.observation, "env.observation")  # a Python caller may give the string
 
 
 @dataclass
@@ -86,6 +97,9 @@ class ModelConfig:
     hidden: list[int] = field(default_factory=lambda: [64, 64])  # dense layer widths
     conv_filters: list[int] = field(default_factory=lambda: [25, 25, 25])  # grid only: 5x5, 3x3, 3x3
     vf_share_layers: bool = False  # the value head shares the policy trunk
+
+    def __post_init__(self) -> None:
+        check_widths(self.hidden, "model.hidden")  # conv_filters: PPOTrainConfig's, where the observation is known
 
 
 class Runner(StrEnum):
@@ -122,6 +136,33 @@ class PPOSettings:
 
     def __post_init__(self) -> None:
         self.runner = enum_member(Runner, self.runner, "train.runner")
+
+    def check(self) -> None:
+        """The ranges, which RLlib would otherwise take (a negative lr trains) or reject from deep inside.
+
+        Called by ``bnash.train.ppo.check_config`` rather than from ``__post_init__``: the pipeline
+        checks each stage's settings that way and names the stage of a bad one.
+        """
+        for name in ("lr", "clip_param", "grad_clip", "vf_clip_param", "num_cpus_per_env_runner"):
+            check_positive_number(getattr(self, name), f"train.{name}")
+        ranges = [
+            ("gamma", self.gamma, 0 < self.gamma <= 1, "in (0, 1]"),
+            ("gae_lambda", self.gae_lambda, 0 <= self.gae_lambda <= 1, "in [0, 1]"),
+            *((name, getattr(self, name), getattr(self, name) >= 0, "a number >= 0")
+              for name in ("vf_loss_coeff", "kl_coeff", "entropy_coeff_start", "entropy_coeff_end",
+                           "entropy_anneal_env_steps", "shaping_anneal_env_steps")),
+        ]
+        for name, value, ok, allowed in ranges:
+            if not ok or not math.isfinite(value):
+                raise ValueError(f"train.{name} must be {allowed}, got {value}")
+        for name in ("total_env_steps", "train_batch_size", "minibatch_size", "num_epochs", "num_envs_per_env_runner"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"train.{name} must be positive, got {getattr(self, name)}")
+        if self.num_env_runners < 0:
+            raise ValueError(f"train.num_env_runners must be >= 0, got {self.num_env_runners}")
+        if self.minibatch_size > self.train_batch_size:
+            raise ValueError(f"train.minibatch_size ({self.minibatch_size}) must not exceed"
+                             f" train.train_batch_size ({self.train_batch_size})")
 
 
 class PartnerKind(StrEnum):
@@ -268,6 +309,11 @@ class PPOTrainConfig:
 
     def __post_init__(self) -> None:
         check_snapshot_points(self.snapshot_at, "snapshot_at")
+        for name in ("checkpoint_every_iterations", "eval_episodes", "torch_threads"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if self.env.observation == Observation.grid:
+            check_widths(self.model.conv_filters, "model.conv_filters", "filter counts")
 
 
 @dataclass
@@ -296,9 +342,18 @@ class TrainPartnersConfig:
     noop: PopulationConfig = field(default_factory=PopulationConfig)
 
 
+#: Observation kinds a human model can be cloned on (vectors for the 2019 MLP).
+HUMAN_MODEL_OBSERVATIONS: Final = (Observation.featurize_2019, Observation.featurize_2019_counters, Observation.features)
+
+
 @dataclass
 class BCTrainConfig:
-    """``bnash train bc``: behaviour cloning of the human trials (BC on train, H_proxy on test)."""
+    """``bnash train bc``: behaviour cloning of the human trials (BC on train, H_proxy on test).
+
+    ``observation``, ``history`` and ``which`` hold names of Observation (the vector kinds only),
+    History and HumanModel as strings, checked in ``__post_init__``: a bad one is refused in
+    bnash's words, ``<key> must be one of [...], got <value>``, as this command always has.
+    """
 
     layout: str = "cramped_room"  # a layout with human data (2019 aliases accepted)
     data_dir: str = "data"  # folder of the human-data cache (BNASH_DATA_DIR overrides in conf/)
@@ -321,6 +376,30 @@ class BCTrainConfig:
     overwrite: bool = False  # replace existing files in export_dir
     splits: list[Split] | None = None  # BC's splits, mixed, e.g. [train, play]; None: train (H_proxy: always test)
     init_from: str | None = None  # fine-tune BC from this policy file's weights (its encoding must match)
+
+    def __post_init__(self) -> None:
+        # The layout, the data and init_from are checked by bnash.train.bc.check_config.
+        for key in ("max_epochs", "patience", "batch_size", "horizon_steps", "torch_threads"):
+            if getattr(self, key) < 1:
+                raise ValueError(f"{key} must be a positive integer, got {getattr(self, key)}")
+        check_positive_number(self.lr, "lr")
+        if not 0.0 < self.val_fraction < 1.0:
+            raise ValueError(f"val_fraction must be in (0, 1), got {self.val_fraction}")
+        check_widths(self.hidden, "hidden")
+        if check_kind(self.observation) not in HUMAN_MODEL_OBSERVATIONS:
+            raise ValueError(f"observation must be one of {[o.value for o in HUMAN_MODEL_OBSERVATIONS]},"
+                             f" got {self.observation!r}")
+        check_history(self.history)
+        unknown = [w for w in self.which if w not in HUMAN_MODEL_KINDS]
+        if not self.which or unknown or len(set(self.which)) != len(self.which):
+            raise ValueError(f"which must list distinct models among {list(HUMAN_MODEL_KINDS)}, got {list(self.which)}")
+        if self.splits is not None:
+            bad = [s for s in self.splits if s not in ALL_SPLITS or s == Split.test]
+            if not self.splits or bad or len(set(self.splits)) != len(self.splits):
+                raise ValueError(f"splits must list distinct splits among {[s for s in ALL_SPLITS if s != Split.test]},"
+                                 f" got {[str(s) for s in self.splits]} (the test split's people are H_proxy's:"
+                                 " evaluation only)")
+            self.splits = [Split(s) for s in self.splits]  # a Python caller may give the strings
 
 
 class PlayerKind(StrEnum):

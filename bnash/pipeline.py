@@ -133,7 +133,6 @@ def _check_experiment(cfg: PipelineConfig) -> None:
     from bnash.players import check_player
 
     exp = cfg.experiment
-    exp.env.check("experiment.env")
     tracking.check_root(exp.tracking.root)
     check_players(load_layout(cfg.layout).name, [], list(cfg.seeds), exp.episodes_per_seed)
     if not exp.partners or not exp.conditions:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import math
 import os
 import shutil
 import time
@@ -18,11 +17,11 @@ from tqdm import tqdm
 
 from bnash import tracking
 from bnash.config import BCTrainConfig
-from bnash.data.trials import ALL_SPLITS, load_trials
+from bnash.data.trials import Split, load_trials
 from bnash.data.trials import human_seats as trial_human_seats
 from bnash.env.layouts import load_layout
-from bnash.env.observations import Observer, check_kind
-from bnash.policies.artifact import EncodingSpec, TorchPolicy, check_history, load_policy, save_policy
+from bnash.env.observations import Observer
+from bnash.policies.artifact import EncodingSpec, HumanModel, TorchPolicy, load_policy, save_policy
 from bnash.train.bc import report
 from bnash.train.bc.data import (
     BCDataset,
@@ -35,9 +34,7 @@ from bnash.train.bc.data import (
 from bnash.train.bc.fit import EpochResult, fit_bc, score
 
 #: Which split each human model is fitted on.
-MODEL_SPLITS: dict[str, str] = {"bc": "train", "h_proxy": "test"}
-#: Observation kinds a human model can be cloned on (vectors for the 2019 MLP).
-HUMAN_MODEL_OBSERVATIONS = ("featurize_2019", "featurize_2019_counters", "features")
+MODEL_SPLITS: dict[str, str] = {HumanModel.bc.value: Split.train.value, HumanModel.h_proxy.value: Split.test.value}
 
 
 def model_splits(cfg: BCTrainConfig, model: str) -> list[str]:
@@ -70,34 +67,15 @@ def export_path(cfg: BCTrainConfig, model: str) -> Path | None:
 
 
 def check_config(cfg: BCTrainConfig) -> None:
-    """Fail fast, before any work, on a bad value; the message names the key and what is allowed.
+    """Fail fast, before any work, on what the settings' own ranges (``BCTrainConfig.__post_init__``)
+    cannot say; the message names the key and what is allowed.
 
-    Also loads the human data of every requested model and checks its validation split, so a
-    missing cache (the message says how to fetch it), a layout without human data (the message
-    lists those with data) or an empty split ends the command before training starts; and refuses
-    to overwrite an exported model unless ``overwrite``.
+    Loads the layout and the human data of every requested model and checks its validation split,
+    so a missing cache (the message says how to fetch it), a layout without human data (the message
+    lists those with data) or an empty split ends the command before training starts; checks that
+    ``init_from`` matches this fit; and refuses to overwrite an exported model unless ``overwrite``.
     """
     layout = load_layout(cfg.layout)  # LayoutError lists the known layouts
-    for key in ("max_epochs", "patience", "batch_size", "horizon_steps", "torch_threads"):
-        if getattr(cfg, key) < 1:
-            raise ValueError(f"{key} must be a positive integer, got {getattr(cfg, key)}")
-    if not (cfg.lr > 0 and math.isfinite(cfg.lr)):
-        raise ValueError(f"lr must be a positive number, got {cfg.lr}")
-    if not 0.0 < cfg.val_fraction < 1.0:
-        raise ValueError(f"val_fraction must be in (0, 1), got {cfg.val_fraction}")
-    if not cfg.hidden or min(cfg.hidden) < 1:
-        raise ValueError(f"hidden must list positive layer widths, got {list(cfg.hidden)}")
-    if check_kind(cfg.observation) not in HUMAN_MODEL_OBSERVATIONS:
-        raise ValueError(f"observation must be one of {list(HUMAN_MODEL_OBSERVATIONS)}, got {cfg.observation!r}")
-    check_history(cfg.history)
-    unknown = [w for w in cfg.which if w not in MODEL_SPLITS]
-    if not cfg.which or unknown or len(set(cfg.which)) != len(cfg.which):
-        raise ValueError(f"which must list distinct models among {list(MODEL_SPLITS)}, got {list(cfg.which)}")
-    if cfg.splits is not None:
-        bad = [s for s in cfg.splits if s not in ALL_SPLITS or s == MODEL_SPLITS["h_proxy"]]
-        if not cfg.splits or bad or len(set(cfg.splits)) != len(cfg.splits):
-            raise ValueError(f"splits must list distinct splits among {[s for s in ALL_SPLITS if s != 'test']}, got"
-                             f" {[str(s) for s in cfg.splits]} (the test split's people are H_proxy's: evaluation only)")
     _check_init(cfg, layout.name)
     Observer(layout, cfg.observation)  # a layout the 2019 features cannot handle fails here
     for model in cfg.which:

@@ -4,7 +4,6 @@ is allowed."""
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 from collections.abc import Collection
 from pathlib import Path
@@ -12,7 +11,7 @@ from pathlib import Path
 from bnash import tracking
 from bnash.config import PartnerKind, PPOTrainConfig, Runner
 from bnash.env.layouts import load_layout
-from bnash.env.observations import Observation, check_observation
+from bnash.env.observations import check_observation
 from bnash.policies.artifact import PolicyArtifactError, load_policy
 from bnash.runtime.ray_session import check_ray_config
 from bnash.train.game_batch import check_weights
@@ -31,27 +30,11 @@ def check_config(cfg: PPOTrainConfig, pending: Collection[str] = ()) -> None:
         cfg = _without_pending(cfg, pending)
     load_layout(cfg.env.layout)  # raises LayoutError listing the known layouts
     try:
-        cfg.env.check()
+        cfg.train.check()  # the other schemas' ranges were checked when they were built (__post_init__)
         check_ray_config(cfg.ray)
         tracking.check_root(cfg.tracking.root)
     except ValueError as err:
         raise TrainingError(str(err)) from err
-    _check_numbers(cfg)
-    if cfg.checkpoint_every_iterations < 1:
-        raise TrainingError(f"checkpoint_every_iterations must be at least 1, got {cfg.checkpoint_every_iterations}")
-    if cfg.eval_episodes < 1:
-        raise TrainingError(f"eval_episodes must be at least 1, got {cfg.eval_episodes}")
-    for name in ("total_env_steps", "train_batch_size", "minibatch_size", "num_epochs", "num_envs_per_env_runner"):
-        value = getattr(cfg.train, name)
-        if value <= 0:
-            raise TrainingError(f"train.{name} must be positive, got {value}")
-    if cfg.train.num_env_runners < 0:
-        raise TrainingError(f"train.num_env_runners must be >= 0, got {cfg.train.num_env_runners}")
-    if cfg.train.minibatch_size > cfg.train.train_batch_size:
-        raise TrainingError(
-            f"train.minibatch_size ({cfg.train.minibatch_size}) must not exceed"
-            f" train.train_batch_size ({cfg.train.train_batch_size})"
-        )
     _check_share_schedule(cfg)
     _check_population_partner(cfg)
     _check_bias_and_snapshots(cfg)
@@ -164,31 +147,3 @@ def _without_pending(cfg: PPOTrainConfig, pending: Collection[str]) -> PPOTrainC
             partner = dataclasses.replace(partner, kind=PartnerKind.self_play, population=[], weights=[])
     return dataclasses.replace(cfg, partner=partner, init_from=init_from)
 
-
-def _check_numbers(cfg: PPOTrainConfig) -> None:
-    """The PPO settings RLlib would otherwise take (a negative lr trains) or reject from deep inside."""
-    p = cfg.train
-    ranges = [
-        ("lr", p.lr, p.lr > 0, "a positive number"),
-        ("gamma", p.gamma, 0 < p.gamma <= 1, "in (0, 1]"),
-        ("gae_lambda", p.gae_lambda, 0 <= p.gae_lambda <= 1, "in [0, 1]"),
-        ("clip_param", p.clip_param, p.clip_param > 0, "a positive number"),
-        ("grad_clip", p.grad_clip, p.grad_clip > 0, "a positive number"),
-        ("vf_loss_coeff", p.vf_loss_coeff, p.vf_loss_coeff >= 0, "a number >= 0"),
-        ("vf_clip_param", p.vf_clip_param, p.vf_clip_param > 0, "a positive number"),
-        ("kl_coeff", p.kl_coeff, p.kl_coeff >= 0, "a number >= 0"),
-        ("entropy_coeff_start", p.entropy_coeff_start, p.entropy_coeff_start >= 0, "a number >= 0"),
-        ("entropy_coeff_end", p.entropy_coeff_end, p.entropy_coeff_end >= 0, "a number >= 0"),
-        ("entropy_anneal_env_steps", p.entropy_anneal_env_steps, p.entropy_anneal_env_steps >= 0, "a number >= 0"),
-        ("shaping_anneal_env_steps", p.shaping_anneal_env_steps, p.shaping_anneal_env_steps >= 0, "a number >= 0"),
-        ("num_cpus_per_env_runner", p.num_cpus_per_env_runner, p.num_cpus_per_env_runner > 0, "a positive number"),
-    ]
-    for name, value, ok, allowed in ranges:
-        if not ok or not math.isfinite(value):
-            raise TrainingError(f"train.{name} must be {allowed}, got {value}")
-    if not cfg.model.hidden or min(cfg.model.hidden) < 1:
-        raise TrainingError(f"model.hidden must list positive layer widths, got {list(cfg.model.hidden)}")
-    if cfg.env.observation == Observation.grid and (not cfg.model.conv_filters or min(cfg.model.conv_filters) < 1):
-        raise TrainingError(f"model.conv_filters must list positive filter counts, got {list(cfg.model.conv_filters)}")
-    if cfg.torch_threads < 1:
-        raise TrainingError(f"torch_threads must be at least 1, got {cfg.torch_threads}")
