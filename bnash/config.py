@@ -5,7 +5,14 @@ so Hydra checks types and keys. Entry points turn the composed config into these
 ``OmegaConf.to_object`` and hand them to library code, which never sees a ``DictConfig``. Nested
 configs are dataclasses too (an experiment's conditions hold :class:`ConditionConfig`, whose agents
 are :class:`PlayerConfig`), so the conversion types them all; string kinds are enums, so Hydra
-refuses a bad one while composing, naming the value and the ones allowed.
+refuses a bad one while composing, naming the value and the ones allowed. The few fields that hold
+an enum's names as strings (BC's ``observation``, ``history`` and ``which``; data replay's
+``splits``) are checked against it in ``__post_init__``.
+
+The training and data schemas check their own ranges in ``__post_init__``, which
+``OmegaConf.to_object`` runs (``bnash`` prints a refusal in one line) and so does a Python caller
+that builds one; :class:`PPOSettings` checks them in ``check()``, which the PPO trainer calls per
+pipeline stage. What needs a file, a model or a server is checked by the command.
 """
 
 from __future__ import annotations
