@@ -16,8 +16,9 @@ A policy file (``.pt``) is a dict of plain values and tensors, read with
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 import torch
@@ -38,6 +39,31 @@ class PolicyArtifactError(ValueError):
     """A policy file is missing, corrupt or of another format."""
 
 
+class History(StrEnum):
+    """What a policy sees of the past besides the state (``EncodingSpec.history``)."""
+
+    none = "none"  # the state alone
+    prev_action = "prev_action"  # the observation ends with the one-hot of the player's own previous action
+
+
+def check_history(history: str, what: str = "history") -> History:
+    """``history`` as a :class:`History`, else ValueError naming ``what`` and the kinds."""
+    try:
+        return History(history)
+    except ValueError:
+        raise ValueError(f"{what} must be one of {[h.value for h in History]}, got {history!r}") from None
+
+
+class HumanModel(StrEnum):
+    """The kinds of the cloned human models (``bnash train bc``), whose value heads are never trained."""
+
+    bc = "bc"  # fitted on the train split: a partner to train and play with
+    h_proxy = "h_proxy"  # fitted on the test split, other people: for evaluation only
+
+
+HUMAN_MODEL_KINDS: Final = tuple(model.value for model in HumanModel)
+
+
 @dataclass(frozen=True)
 class EncodingSpec:
     """How a policy turns a state into its observation."""
@@ -45,11 +71,12 @@ class EncodingSpec:
     observation: str
     layout: str
     horizon_steps: int = 400
-    history: str = "none"  # "prev_action": the observation ends with the one-hot of the own previous action
+    history: str = History.none  # prev_action: the observation ends with the one-hot of the own previous action
 
     def to_dict(self) -> dict[str, Any]:
-        return {"observation": self.observation, "layout": self.layout, "horizon_steps": self.horizon_steps,
-                "history": self.history}
+        # Plain strings, not enum members: policy files are read with weights_only, which unpickles no classes.
+        return {"observation": str(self.observation), "layout": self.layout, "horizon_steps": self.horizon_steps,
+                "history": str(self.history)}
 
 
 @dataclass
@@ -78,9 +105,7 @@ class TorchPolicy(Policy):
         self.layout_name = self.encoding.layout
         self.net.eval()
         self.observer = Observer(load_layout(self.encoding.layout), self.encoding.observation, self.encoding.horizon_steps)
-        if self.encoding.history not in ("none", "prev_action"):
-            raise ValueError(f"unknown history {self.encoding.history!r}; known: 'none', 'prev_action'")
-        self.history_free = self.encoding.history == "none"
+        self.history_free = check_history(self.encoding.history, "encoding.history") == History.none
         self._previous: dict[int, np.ndarray] = {}  # seat -> (B,) own previous action (history models)
 
     def reset(self) -> None:
@@ -103,7 +128,7 @@ class TorchPolicy(Policy):
     @property
     def has_critic(self) -> bool:
         """Whether the value head was trained: PPO exports yes, cloned human models never."""
-        return self.kind not in ("bc", "h_proxy")
+        return self.kind not in HUMAN_MODEL_KINDS
 
     def value(self, state: BatchState, seat: int) -> np.ndarray:
         """``(B,)`` the critic's value of each game for the player in ``seat`` (PPO: the team's

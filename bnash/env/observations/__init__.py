@@ -10,10 +10,11 @@
 
 from bnash.env.observations.kinds import (
     OBSERVATION_KINDS,
+    Observation,
     Observer,
     check_kind,
     check_observation,
     observation_shape,
 )
 
-__all__ = ["OBSERVATION_KINDS", "Observer", "check_kind", "check_observation", "observation_shape"]
+__all__ = ["OBSERVATION_KINDS", "Observation", "Observer", "check_kind", "check_observation", "observation_shape"]

@@ -18,6 +18,7 @@ kinds are names, not module paths: moving an encoder's module leaves every polic
 from __future__ import annotations
 
 from collections.abc import Callable
+from enum import StrEnum
 from typing import Final, Protocol
 
 import numpy as np
@@ -39,24 +40,36 @@ class Encoding(Protocol):
     def encode(self, state: BatchState, out: np.ndarray | None = None) -> np.ndarray: ...
 
 
+class Observation(StrEnum):
+    """The observation kinds (the table above); a config's ``observation`` is one of them."""
+
+    features = "features"  # bnash's compact features
+    grid = "grid"  # the lossless grid planes
+    featurize_2019 = "featurize_2019"  # the 2019 featurize_state without counter goals
+    featurize_2019_counters = "featurize_2019_counters"  # the same with every counter a motion goal
+
+
 # kind -> encoder of (layout, horizon_steps); the 2019 features have no time feature.
-_ENCODERS: Final[dict[str, Callable[[Layout, int], Encoding]]] = {
-    "features": CompactFeatures,
-    "grid": LosslessGrid,
-    "featurize_2019": lambda layout, _: Featurizer2019(layout, "none"),
-    "featurize_2019_counters": lambda layout, _: Featurizer2019(layout, "all"),
+_ENCODERS: Final[dict[Observation, Callable[[Layout, int], Encoding]]] = {
+    Observation.features: CompactFeatures,
+    Observation.grid: LosslessGrid,
+    Observation.featurize_2019: lambda layout, _: Featurizer2019(layout, "none"),
+    Observation.featurize_2019_counters: lambda layout, _: Featurizer2019(layout, "all"),
 }
-OBSERVATION_KINDS: Final = tuple(_ENCODERS)
+OBSERVATION_KINDS: Final = tuple(kind.value for kind in Observation)
 
 
-def check_kind(kind: str, what: str = "observation") -> str:
-    if kind not in OBSERVATION_KINDS:
-        raise ValueError(f"{what} must be one of {list(OBSERVATION_KINDS)}, got {kind!r}")
-    return kind
+def check_kind(kind: str, what: str = "observation") -> Observation:
+    """``kind`` as an :class:`Observation`, else ValueError naming ``what`` and the kinds."""
+    try:
+        return Observation(kind)
+    except ValueError:
+        raise ValueError(f"{what} must be one of {list(OBSERVATION_KINDS)}, got {kind!r}") from None
 
 
 def check_observation(expected: str, got: str, what: str) -> None:
     """Refuse ``what``, made for observations ``got``, where ``expected`` observations are given."""
+    expected, got = str(expected), str(got)  # an Observation's repr would name its class
     if expected != got:
         raise ValueError(f"{what} was trained on {got!r} observations, but this run gives it {expected!r};"
                          f" retrain it with observation={expected!r} or use a model trained on {expected!r}")
@@ -73,7 +86,7 @@ class Observer:
     def __init__(self, layout: Layout, kind: str, horizon_steps: int = C.DEFAULT_HORIZON_STEPS) -> None:
         self.kind = check_kind(kind)
         self.layout = layout
-        encoder = _ENCODERS[kind](layout, horizon_steps)
+        encoder = _ENCODERS[self.kind](layout, horizon_steps)
         self.shape: tuple[int, ...] = encoder.shape
         self._encode = encoder.encode
         self.dtype = np.dtype(np.uint8 if kind == "grid" else np.float32)
