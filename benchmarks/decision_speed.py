@@ -85,7 +85,7 @@ def time_decisions(types: list[PartnerType], episode: list[tuple[BatchState, np.
     """CPU milliseconds of (act + observe) of one game at each step of the recorded ``episode``, per
     path; the two paths take turns step by step (first one, then the other), so the machine's load
     weighs on both alike."""
-    agents = {p: BayesNashAgent(types, BayesNashSettings(k=k, horizon=horizon, leaf_value=leaf_value, planning=p), LAYOUT)
+    agents = {p: BayesNashAgent(types, BayesNashSettings(k=k, plan_steps=horizon, leaf_value=leaf_value, planning=p), LAYOUT)
               for p in PLANNINGS}
     rngs = {p: np.random.default_rng(seed) for p in PLANNINGS}
     times = {p: np.empty(len(episode)) for p in PLANNINGS}

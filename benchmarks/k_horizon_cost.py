@@ -41,7 +41,7 @@ MEASURED_10_EPISODES_MIN = 67.1  # the sweep at 10 episodes a job (README, bench
 def cost_per_episode(types: list[PartnerType], k: int, horizon: int, leaf: str, steps: int) -> dict[str, float]:
     """CPU seconds per 400-step episode of each path, from ``steps`` steps taken in turns."""
     layout = load_layout(LAYOUT)
-    agents = {p: BayesNashAgent(types, BayesNashSettings(k=k, horizon=horizon, leaf_value=leaf, planning=p), LAYOUT)
+    agents = {p: BayesNashAgent(types, BayesNashSettings(k=k, plan_steps=horizon, leaf_value=leaf, planning=p), LAYOUT)
               for p in GAMES}
     partners = {p: resolve_policy("h_proxy", LAYOUT) for p in GAMES}
     rngs = {p: np.random.default_rng(0) for p in GAMES}

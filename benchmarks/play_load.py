@@ -97,7 +97,7 @@ def main() -> None:
     overrides = [f"tick_ms={args.tick_ms}", f"horizon_steps={args.steps}", f"max_games={max(args.levels)}",
                  f"agent_processes={args.agent_processes}", f"data_dir={work / 'data'}", "seed=0",
                  "agent.kind=bayes_nash", "agent.types=[ppo_sp,ppo_noop0.75]", "agent.bayes_nash.k=4",
-                 "agent.bayes_nash.horizon=10"]
+                 "agent.bayes_nash.plan_steps=10"]
     rows: list[dict[str, Any]] = []
     title = (f"bnash play load: Bayes-Nash (k=4, H=10) partners, {args.tick_ms} ms ticks, {args.steps} ticks per game,"
              f" {args.agent_processes} agent workers, {os.cpu_count()} cores (shared), server niceness {os.nice(0) + args.nice}")

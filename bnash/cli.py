@@ -426,6 +426,10 @@ def _usage() -> str:
     return "\n".join(lines)
 
 
+# Settings renamed since a release: a config that still says the old name is told the new one.
+RENAMED_SETTINGS = {"bayes_nash.horizon": "bayes_nash.plan_steps"}
+
+
 def _run_app(command: str, app: Callable[[], None]) -> None:
     """Run a Hydra app. A config that does not compose (an unknown key, a value of the wrong type or
     outside an enum's names) ends the command with one line naming it, as every other bad value does."""
@@ -447,7 +451,9 @@ def _run_app(command: str, app: Callable[[], None]) -> None:
     except ConfigCompositionException as err:
         what = " ".join(line.strip() for line in str(err).splitlines() if line.strip())
         why = str(err.__cause__ or "").strip().splitlines()[:1]  # OmegaConf's reason; its key and type follow
-        sys.exit(f"bnash {command}: {': '.join([what, *why])}")
+        renamed = next((f"; {old} is now {new}" for old, new in RENAMED_SETTINGS.items()
+                        if f"Key '{old.rsplit('.', 1)[1]}' not in 'BayesNashSettings'" in " ".join(why)), "")
+        sys.exit(f"bnash {command}: {': '.join([what, *why])}{renamed}")
     except RuntimeError as err:
         from bnash.runtime.ray_session import RaySessionError  # Ray itself only on this path
 

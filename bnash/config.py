@@ -468,7 +468,7 @@ class BayesNashOverrides:
     ``BayesNashSettings``, each null to keep every agent's own."""
 
     k: int | None = None
-    horizon: int | None = None
+    plan_steps: int | None = None
     stay_prob: float | None = None
     floor: float | None = None
     prior: list[float] | None = None

@@ -107,7 +107,7 @@ class BayesNashSettings:
     """The agent's parameters (the Hydra schema ``agent: bayes_nash`` uses the same fields)."""
 
     k: int = 4  # sequences sampled per player: the game is k x k
-    horizon: int = 10  # H, steps per sequence
+    plan_steps: int = 10  # H, steps per sampled sequence: the plan's horizon
     stay_prob: float = 0.95  # ρ, the HMM's probability that the type stays the same each step
     floor: float = 0.1  # ε, emission floor: e = (1 - ε) π(a) + ε / 6
     prior: list[float] | None = None  # prior over the types; None: uniform
@@ -143,10 +143,10 @@ class BayesNashSettings:
             raise ValueError("ablation=oracle needs true_type: the name of the partner's real type")
         if self.k < 1:
             raise ValueError(f"k must be >= 1, got {self.k}")
-        if self.horizon < 1:
-            raise ValueError(f"horizon (H) must be >= 1, got {self.horizon}")
-        if self.replan_every < 1 or self.replan_every > self.horizon:
-            raise ValueError(f"replan_every must be in [1, horizon={self.horizon}], got {self.replan_every}")
+        if self.plan_steps < 1:
+            raise ValueError(f"plan_steps (H) must be >= 1, got {self.plan_steps}")
+        if self.replan_every < 1 or self.replan_every > self.plan_steps:
+            raise ValueError(f"replan_every must be in [1, plan_steps={self.plan_steps}], got {self.replan_every}")
         if self.equilibrium not in EQUILIBRIUM_MODES:
             raise ValueError(f"equilibrium must be one of {EQUILIBRIUM_MODES}, got {self.equilibrium!r}")
         for name in ("stay_prob", "floor"):
@@ -234,7 +234,7 @@ class BayesNashAgent(Policy):
         self.horizon_steps = int(horizon_steps)
         k = 1 if settings.ablation == "k1" else settings.k
         self.plan_settings = PlanSettings(
-            k=k, horizon=settings.horizon, equilibrium=settings.equilibrium, leaf_value=settings.leaf_value,
+            k=k, plan_steps=settings.plan_steps, equilibrium=settings.equilibrium, leaf_value=settings.leaf_value,
             leaf_discount=settings.leaf_discount, leaf_scale=settings.leaf_scale,
             solver="best_response" if settings.ablation == "best_response" else "nash",
         )

@@ -77,7 +77,7 @@ class PlanSettings:
     """How one game is built and solved (a slice of ``BayesNashSettings``)."""
 
     k: int = 4
-    horizon: int = 10
+    plan_steps: int = 10  # H: steps per sampled sequence
     equilibrium: str = "pure"
     leaf_value: str = "none"
     leaf_discount: float = 0.99
@@ -212,7 +212,7 @@ def decide(
         steps_left: steps until the episode ends; the plan and its rewards stop there.
     """
     s = settings
-    horizon = max(1, min(s.horizon, steps_left))
+    horizon = max(1, min(s.plan_steps, steps_left))
     if type_selection == "argmax":
         weights = np.zeros(len(pairs))
         weights[int(np.argmax(belief))] = 1.0
@@ -486,7 +486,7 @@ def decide_batch(
         raise ValueError(f"decide_batch: {n} games need beliefs ({n}, {len(pairs)}), {n} steps_left and {n} generators;"
                          f" got {beliefs.shape}, {steps.shape[0]} and {len(rngs)}")
     stacks = TypeStacks.of(pairs) if stacks is None else stacks
-    horizons = np.maximum(1, np.minimum(settings.horizon, steps))
+    horizons = np.maximum(1, np.minimum(settings.plan_steps, steps))
     out: list[Decision | None] = [None] * n
     for horizon in np.unique(horizons):
         games = np.flatnonzero(horizons == horizon)

@@ -28,7 +28,7 @@ def agent_label(cfg: PlayerConfig) -> str:
     if not is_bayes_nash(cfg):
         return player_label(cfg)
     types = ", ".join(map(str, cfg.types))
-    return f"{cfg.name or 'Bayes-Nash'} (types {types}; k={cfg.bayes_nash.k}, H={cfg.bayes_nash.horizon})"
+    return f"{cfg.name or 'Bayes-Nash'} (types {types}; k={cfg.bayes_nash.k}, H={cfg.bayes_nash.plan_steps})"
 
 
 def check_play(cfg: PlayConfig) -> PlaySettings:

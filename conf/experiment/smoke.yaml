@@ -8,6 +8,6 @@ name: smoke
 seeds: [0]
 episodes_per_seed: 2
 gif: false
-bayes_nash: {k: 2, horizon: 4}
+bayes_nash: {k: 2, plan_steps: 4}
 env:
   horizon_steps: 40

@@ -14,7 +14,7 @@ hydra:
   sweeper:
     params:
       agent.bayes_nash.k: 1,2,4,8,16
-      agent.bayes_nash.horizon: 5,10,20,40
+      agent.bayes_nash.plan_steps: 5,10,20,40
       agent.bayes_nash.leaf_value: none,critic
       partner.policy: ppo_sp,h_proxy
   callbacks:

@@ -17,7 +17,7 @@ pytestmark = pytest.mark.slow
 @pytest.mark.parametrize("partner_name", ["h_proxy", "ppo_sp"])
 def test_full_episode_with_a_shipped_partner_has_every_diagnostic(partner_name: str) -> None:
     layout = load_layout("cramped_room")
-    agent = BayesNashAgent(load_types(list(WITHOUT_HUMAN_DATA), "cramped_room"), BayesNashSettings(k=4, horizon=10),
+    agent = BayesNashAgent(load_types(list(WITHOUT_HUMAN_DATA), "cramped_room"), BayesNashSettings(k=4, plan_steps=10),
                            "cramped_room")
     partner = resolve_policy(partner_name, "cramped_room")
     out = play_episodes(layout, agent, partner, 1, np.random.default_rng(0), horizon_steps=400)

@@ -23,7 +23,7 @@ from bnash.policies.registry import shipped_path
 pytestmark = pytest.mark.slow
 
 HORIZON = 60  # long enough for PPO_SP to deliver soups
-BN = "{name:BN,kind:bayes_nash,types:[ppo_sp,ppo_noop0.75],bayes_nash:{k:2,horizon:4}}"
+BN = "{name:BN,kind:bayes_nash,types:[ppo_sp,ppo_noop0.75],bayes_nash:{k:2,plan_steps:4}}"
 
 
 def _models(root: Path, *names: str) -> Path:
@@ -64,7 +64,7 @@ def test_a_tiny_crossplay_on_ray_matches_direct_pairings(tmp_path: Path, capsys)
             assert line[f"{a}/{p}"]["mean"] == pytest.approx(np.mean(list(cells[a, p]["per_seed"].values())))
     players = {"PPO_SP": PlayerConfig(name="PPO_SP", policy="ppo_sp"), "BC": PlayerConfig(name="BC", policy="bc"),
                "BN": PlayerConfig(name="BN", kind="bayes_nash", types=["ppo_sp", "ppo_noop0.75"])}
-    players["BN"].bayes_nash.k, players["BN"].bayes_nash.horizon = 2, 4
+    players["BN"].bayes_nash.k, players["BN"].bayes_nash.plan_steps = 2, 4
     for a, p in [("BN", "BC"), ("BC", "PPO_SP"), ("PPO_SP", "BN")]:
         direct = evaluate_pairing(Player(players[a], str(models), 0), Player(players[p], str(models), 0),
                                   "cramped_room", [0, 1], 1, HORIZON)

@@ -46,7 +46,8 @@ def test_bad_evaluation_config_fails_before_any_episode(tmp_path: Path) -> None:
     cases = [
         (["agent.kind=policy", "agent.policy=no_such_agent"], "unknown policy 'no_such_agent'"),
         (["agent.kind=bayes_nash", "agent.bayes_nash.k=0"], "k must be >= 1, got 0"),
-        (["agent.kind=bayes_nash", "agent.bayes_nash.horizon=0"], "horizon (H) must be >= 1, got 0"),
+        (["agent.kind=bayes_nash", "agent.bayes_nash.plan_steps=0"], "plan_steps (H) must be >= 1, got 0"),
+        (["agent.kind=bayes_nash", "agent.bayes_nash.horizon=5"], "bayes_nash.horizon is now bayes_nash.plan_steps"),
         (["episodes_per_seed=0"], "episodes_per_seed must be an even number >= 2"),
         (["env.layout=atlantis"], "unknown layout 'atlantis'"),
         (["partner.policy=/nowhere/model.pt"], "policy file '/nowhere/model.pt' does not exist"),

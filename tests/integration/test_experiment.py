@@ -39,9 +39,9 @@ def test_main_job_smoke_mode_writes_the_figure_table_and_json(tmp_path: Path, ca
             assert set(seats) == {"agent_first", "agent_second"}
             assert entry["mean"] == pytest.approx((seats["agent_first"] + seats["agent_second"]) / 2)
     info = json.loads((tmp_path / "out" / "run_info.json").read_text())
-    assert info["bayes_nash"] == {"k": 2, "horizon": 4}  # what experiment=smoke sets ...
+    assert info["bayes_nash"] == {"k": 2, "plan_steps": 4}  # what experiment=smoke sets ...
     resolved = info["bayes_nash_resolved"]  # ... and every setting as the agents ran, defaults included
-    assert (resolved["k"], resolved["horizon"], resolved["planning"], resolved["leaf_value"]) == (2, 4, "batched", "critic")
+    assert (resolved["k"], resolved["plan_steps"], resolved["planning"], resolved["leaf_value"]) == (2, 4, "batched", "critic")
     table = (tmp_path / "out" / "results_table.md").read_text()
     assert "Episode seed s plays the models of training seed s." in table  # (one seed: no tests to show)
     assert "| exp2_h_proxy | with_human_data | Bayes-Nash |" in table and "Paper's claims" in table
@@ -61,7 +61,7 @@ def test_main_job_smoke_mode_writes_the_figure_table_and_json(tmp_path: Path, ca
     # Every child carries its agent's settings as flat params, the Bayes-Nash ones only on Bayes-Nash.
     for r in bayes:
         p = r.data.params
-        assert (p["agent.bayes_nash.k"], p["agent.bayes_nash.horizon"]) == ("2", "4")
+        assert (p["agent.bayes_nash.k"], p["agent.bayes_nash.plan_steps"]) == ("2", "4")
         for key in ("stay_prob", "floor", "leaf_value", "leaf_discount", "type_selection", "ablation"):
             assert f"agent.bayes_nash.{key}" in p, key
         assert "ppo_noop0.75" in p["agent.types"] and p["env.layout"] == "cramped_room" and p["model_seeds"] == "[0]"

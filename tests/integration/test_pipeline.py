@@ -21,7 +21,7 @@ def test_pipeline_trains_every_stage_then_runs_the_experiments(human_data_dir: P
     main(["pipeline", "seeds=[3]", f"models_root={tmp_path / 'models'}", f"run_root={tmp_path / 'runs'}",
           f"data.data_dir={human_data_dir}", *stages, "bc.max_epochs=1", f"bc.tracking.root={mlruns}",
           "experiment.episodes_per_seed=2", "experiment.env.horizon_steps=30", "experiment.gif=false",
-          "experiment.parallel=false", "experiment.bayes_nash.k=2", "experiment.bayes_nash.horizon=3",
+          "experiment.parallel=false", "experiment.bayes_nash.k=2", "experiment.bayes_nash.plan_steps=3",
           f"experiment.tracking.root={mlruns}", f"experiment.output_dir={tmp_path / 'out'}",
           f"hydra.run.dir={tmp_path / 'h'}"])
     models = tmp_path / "models" / "cramped_room"

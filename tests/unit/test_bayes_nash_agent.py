@@ -75,7 +75,7 @@ def test_batched_payoffs_equal_separate_single_game_simulations(robot_seat: int)
     assert A.max() > 0  # the greedy cooks earn something in 12 steps mid-game
 
 
-NO_LEAF = PlanSettings(k=4, horizon=8, leaf_value="none")
+NO_LEAF = PlanSettings(k=4, plan_steps=8, leaf_value="none")
 
 
 def test_decision_plays_a_pareto_optimal_equilibrium_sequence() -> None:
@@ -90,7 +90,7 @@ def test_near_the_end_the_plan_and_its_rewards_stop_at_the_horizon() -> None:
     data = s.data.copy()
     data[:, 6] = 395  # timestep: 5 steps left of 400
     late = type(s)(s.layout, data)
-    d = decide(late, 0, [(GreedyCook(0.3), GreedyCook(0.3))], np.ones(1), PlanSettings(k=3, horizon=10, leaf_value="none"),
+    d = decide(late, 0, [(GreedyCook(0.3), GreedyCook(0.3))], np.ones(1), PlanSettings(k=3, plan_steps=10, leaf_value="none"),
                np.random.default_rng(2), steps_left=5)
     assert d.robot_sequence.shape == (5,)
     # Every payoff is a 5-step sum: replaying the pair for 5 steps gives it back exactly.
@@ -106,8 +106,8 @@ def test_the_leaf_value_is_the_critic_of_the_end_states_discounted() -> None:
     robot = resolve_policy("ppo_sp", "cramped_room")
     s = mid_game_state()
     pairs = [(robot, resolve_policy("noop(ppo_sp,0.75)", "cramped_room"))]  # a human that often waits
-    none = decide(s, 1, pairs, np.ones(1), PlanSettings(k=3, horizon=6, leaf_value="none"), np.random.default_rng(5), 400)
-    leaf = decide(s, 1, pairs, np.ones(1), PlanSettings(k=3, horizon=6, leaf_value="critic", leaf_discount=0.9,
+    none = decide(s, 1, pairs, np.ones(1), PlanSettings(k=3, plan_steps=6, leaf_value="none"), np.random.default_rng(5), 400)
+    leaf = decide(s, 1, pairs, np.ones(1), PlanSettings(k=3, plan_steps=6, leaf_value="critic", leaf_discount=0.9,
                                                        leaf_scale=2.0), np.random.default_rng(5), 400)
     robot_seq, human_seq = sample_joint_sequences(s, 1, pairs, np.zeros(3, np.int64), 6, np.random.default_rng(5))
     _, _, ends = payoff_matrices(s, 1, robot_seq, human_seq)
@@ -116,7 +116,7 @@ def test_the_leaf_value_is_the_critic_of_the_end_states_discounted() -> None:
     np.testing.assert_allclose(leaf.human_payoff - none.human_payoff, expected)
     assert not leaf.stats.constant and leaf.stats.spread > 0
     # Within the episode's last H steps nothing follows the plan: no leaf is added.
-    late = decide(s, 1, pairs, np.ones(1), PlanSettings(k=3, horizon=6, leaf_value="critic"), np.random.default_rng(5), 6)
+    late = decide(s, 1, pairs, np.ones(1), PlanSettings(k=3, plan_steps=6, leaf_value="critic"), np.random.default_rng(5), 6)
     np.testing.assert_array_equal(late.robot_payoff, none.robot_payoff)
 
 
@@ -127,7 +127,7 @@ def test_under_expected_type_selection_the_leaf_is_the_belief_weighted_mean_of_t
     s = mid_game_state()
     pairs = [(sp, resolve_policy("ppo_sp", "cramped_room")), (noop, resolve_policy("noop(ppo_sp,0.75)", "cramped_room"))]
     belief = np.array([0.25, 0.75])
-    settings = {"k": 4, "horizon": 6}
+    settings = {"k": 4, "plan_steps": 6}
     none = decide(s, 1, pairs, belief, PlanSettings(**settings, leaf_value="none"), np.random.default_rng(5), 400, "expected")
     leaf = decide(s, 1, pairs, belief, PlanSettings(**settings, leaf_value="critic", leaf_discount=0.9), np.random.default_rng(5),
                   400, "expected")
@@ -171,14 +171,14 @@ def test_expected_type_selection_draws_sequences_in_proportion_to_the_belief() -
         counts += np.bincount(types, minlength=3)
     np.testing.assert_allclose(counts / counts.sum(), [0.5, 0.25, 0.25])  # systematic: exact for k * b integers
     pairs = [(GreedyCook(0.1), GreedyCook(0.1)), (GreedyCook(0.1), StayPolicy())]
-    d = decide(mid_game_state(), 0, pairs, np.array([0.75, 0.25]), PlanSettings(k=4, horizon=5, leaf_value="none"), rng,
+    d = decide(mid_game_state(), 0, pairs, np.array([0.75, 0.25]), PlanSettings(k=4, plan_steps=5, leaf_value="none"), rng,
                400, type_selection="expected")
     assert d.sequence_types.tolist() == [0, 0, 0, 1]
 
 
 def test_best_response_takes_the_row_with_the_best_mean() -> None:
     pairs = [(GreedyCook(0.3), GreedyCook(0.3))]
-    d = decide(mid_game_state(), 0, pairs, np.ones(1), PlanSettings(k=4, horizon=8, leaf_value="none",
+    d = decide(mid_game_state(), 0, pairs, np.ones(1), PlanSettings(k=4, plan_steps=8, leaf_value="none",
                                                                     solver="best_response"), np.random.default_rng(3), 400)
     # Replay the same draws: the chosen sequence is one of the rows with the best mean payoff.
     robot_seq, human_seq = sample_joint_sequences(mid_game_state(), 0, pairs, np.zeros(4, np.int64), 8,
@@ -192,7 +192,7 @@ def test_best_response_takes_the_row_with_the_best_mean() -> None:
 
 def test_the_mixed_path_plays_an_episode_from_mixed_equilibria() -> None:
     types = [PartnerType("cook", GreedyCook(0.3), GreedyCook(0.3)), PartnerType("lazy", GreedyCook(0.3), StayPolicy())]
-    agent = BayesNashAgent(types, BayesNashSettings(k=3, horizon=4, equilibrium="mixed", leaf_value="none"), "cramped_room")
+    agent = BayesNashAgent(types, BayesNashSettings(k=3, plan_steps=4, equilibrium="mixed", leaf_value="none"), "cramped_room")
     out = play_episodes(LAYOUT, agent, GreedyCook(0.1), 1, np.random.default_rng(4), horizon_steps=60)
     d = agent.diagnostics()
     assert d["decisions"] == 60 and d["fallback_rate"] == 0.0
@@ -202,11 +202,11 @@ def test_the_mixed_path_plays_an_episode_from_mixed_equilibria() -> None:
 
 def test_ablations_k1_and_oracle() -> None:
     types = [PartnerType("cook", GreedyCook(0.05), GreedyCook(0.05)), PartnerType("lazy", GreedyCook(0.05), StayPolicy())]
-    k1 = BayesNashAgent(types, BayesNashSettings(k=4, horizon=3, leaf_value="none", ablation="k1"), "cramped_room")
+    k1 = BayesNashAgent(types, BayesNashSettings(k=4, plan_steps=3, leaf_value="none", ablation="k1"), "cramped_room")
     play_episodes(LAYOUT, k1, StayPolicy(), 1, np.random.default_rng(0), horizon_steps=20)
     d = k1.diagnostics()
     assert d["constant_game_share"] == 1.0 and d["mean_distinct_robot_sequences"] == 1.0  # a 1 x 1 game
-    oracle = BayesNashAgent(types, BayesNashSettings(k=2, horizon=3, leaf_value="none", ablation="oracle",
+    oracle = BayesNashAgent(types, BayesNashSettings(k=2, plan_steps=3, leaf_value="none", ablation="oracle",
                                                      true_type="cook"), "cramped_room")
     play_episodes(LAYOUT, oracle, StayPolicy(), 1, np.random.default_rng(0), horizon_steps=40)
     d = oracle.diagnostics()
@@ -220,7 +220,7 @@ def test_the_oracle_reports_the_distribution_of_the_type_it_plans_with() -> None
     cook, idle = GreedyCook(0.05), StayPolicy()
     types = [PartnerType("cook", cook, GreedyCook(0.05)), PartnerType("lazy", idle, StayPolicy())]
     for ablation, name, planned in (("oracle", "cook", cook), ("none", "lazy", idle)):
-        agent = BayesNashAgent(types, BayesNashSettings(k=2, horizon=3, leaf_value="none", ablation=ablation,
+        agent = BayesNashAgent(types, BayesNashSettings(k=2, plan_steps=3, leaf_value="none", ablation=ablation,
                                                         true_type="cook"), "cramped_room")
         out = play_episodes(LAYOUT, agent, StayPolicy(), 1, np.random.default_rng(0), horizon_steps=30, keep_states=True)
         assert out.states is not None
@@ -236,7 +236,7 @@ def test_stay_partner_drives_the_belief_to_the_noop_type() -> None:
         PartnerType("active", GreedyCook(0.05), GreedyCook(0.05)),
         PartnerType("noop", GreedyCook(0.05), NoopPartner(GreedyCook(0.05), 0.9)),
     ]
-    agent = BayesNashAgent(types, BayesNashSettings(k=2, horizon=3, leaf_value="none", true_type="noop"), "cramped_room")
+    agent = BayesNashAgent(types, BayesNashSettings(k=2, plan_steps=3, leaf_value="none", true_type="noop"), "cramped_room")
     play_episodes(LAYOUT, agent, StayPolicy(), 1, np.random.default_rng(0), horizon_steps=60)
     trace = agent.diagnostics()["belief_trace"]
     assert trace.shape == (61, 2)
@@ -265,7 +265,7 @@ def test_human_rule_played_scores_a_clone_under_its_unstuck_rule(partner_plays_t
     partner = UnstuckPolicy(Waiter()) if partner_plays_the_rule else StayPolicy()
     traces = {}
     for rule in ("base", "played"):
-        agent = BayesNashAgent(types, BayesNashSettings(k=2, horizon=3, leaf_value="none", human_rule=rule), "cramped_room")
+        agent = BayesNashAgent(types, BayesNashSettings(k=2, plan_steps=3, leaf_value="none", human_rule=rule), "cramped_room")
         play_episodes(LAYOUT, agent, partner, 2, np.random.default_rng(0), horizon_steps=60)
         traces[rule] = agent.diagnostics(1)["belief_trace"][:, 0]  # the clone's belief, game 1 of 2
     np.testing.assert_allclose(traces["base"], 0.5)
@@ -279,7 +279,7 @@ def test_human_rule_played_scores_a_clone_under_its_unstuck_rule(partner_plays_t
 def test_agent_in_either_seat_runs_an_episode_with_every_diagnostic() -> None:
     types = [PartnerType("cook", GreedyCook(0.2), GreedyCook(0.2)), PartnerType("lazy", GreedyCook(0.2), StayPolicy())]
     for seat in (0, 1):
-        agent = BayesNashAgent(types, BayesNashSettings(k=3, horizon=4, replan_every=2, leaf_value="none"), "cramped_room")
+        agent = BayesNashAgent(types, BayesNashSettings(k=3, plan_steps=4, replan_every=2, leaf_value="none"), "cramped_room")
         pair = (agent, GreedyCook(0.1)) if seat == 0 else (GreedyCook(0.1), agent)
         out = play_episodes(LAYOUT, *pair, 1, np.random.default_rng(seat), horizon_steps=80)
         d = agent.diagnostics()
@@ -296,7 +296,7 @@ def test_agent_in_either_seat_runs_an_episode_with_every_diagnostic() -> None:
     ("settings", "message"),
     [
         (BayesNashSettings(k=0), "k must be >= 1, got 0"),
-        (BayesNashSettings(horizon=0), "horizon (H) must be >= 1, got 0"),
+        (BayesNashSettings(plan_steps=0), "plan_steps (H) must be >= 1, got 0"),
         (BayesNashSettings(stay_prob=1.5), "stay_prob must be in [0, 1], got 1.5"),
         (BayesNashSettings(floor=-0.1), "floor must be in [0, 1], got -0.1"),
         (BayesNashSettings(equilibrium="magic"), "equilibrium must be one of"),

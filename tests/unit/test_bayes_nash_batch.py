@@ -97,7 +97,7 @@ def test_a_games_plan_is_the_same_alone_or_in_a_batch_of_50(shipped_types: list[
     assert len(set(beliefs.argmax(axis=1))) == 2
     steps_left = 400 - states.timestep.astype(np.int64)
     steps_left[7] = 6  # one game near its end: H' = 6 and no leaf
-    settings_ = PlanSettings(k=4, horizon=10, leaf_value="critic", solver=solver)
+    settings_ = PlanSettings(k=4, plan_steps=10, leaf_value="critic", solver=solver)
     together = decide_batch(states, 1, pairs, beliefs, settings_, streams(50), steps_left, type_selection)
     alone_streams = streams(50)
     for b in range(50):
@@ -184,7 +184,7 @@ def test_batched_and_per_game_decisions_have_the_same_distribution() -> None:
     # The streams differ, so compare what the decisions do: the first planned action and the game's counts.
     pairs = [(LinearSoftmax(0), LinearSoftmax(1)), (LinearSoftmax(2), StayPolicy())]
     state = varied_states(1, seed=5)
-    plan = PlanSettings(k=3, horizon=6, leaf_value="none")
+    plan = PlanSettings(k=3, plan_steps=6, leaf_value="none")
     belief = np.array([0.6, 0.4])
     draws = 2000
     rng = np.random.default_rng(0)
@@ -218,7 +218,7 @@ def cook_types() -> list[PartnerType]:
 def test_with_a_deterministic_partner_an_episode_does_not_depend_on_its_batch() -> None:
     # The partner draws nothing that matters, so only the agent's streams decide: game 0 of a batch
     # of 4 is the game alone, from the same unit generator (both spawn their first stream first).
-    settings_ = BayesNashSettings(planning="batched", k=3, horizon=4, leaf_value="none")
+    settings_ = BayesNashSettings(planning="batched", k=3, plan_steps=4, leaf_value="none")
     alone = play_episodes(LAYOUT, BayesNashAgent(cook_types(), settings_, "cramped_room"), StayPolicy(), 1,
                           np.random.default_rng(5), horizon_steps=40)
     batch = play_episodes(LAYOUT, BayesNashAgent(cook_types(), settings_, "cramped_room"), StayPolicy(), 4,
@@ -230,7 +230,7 @@ def test_with_a_deterministic_partner_an_episode_does_not_depend_on_its_batch() 
 def test_per_game_planning_is_still_there_with_the_same_diagnostics() -> None:
     out = {}
     for planning in ("batched", "per_game"):
-        agent = BayesNashAgent(cook_types(), BayesNashSettings(k=3, horizon=4, leaf_value="none", planning=planning),
+        agent = BayesNashAgent(cook_types(), BayesNashSettings(k=3, plan_steps=4, leaf_value="none", planning=planning),
                                "cramped_room")
         play_episodes(LAYOUT, agent, GreedyCook(0.1), 3, np.random.default_rng(2), horizon_steps=30)
         out[planning] = [agent.diagnostics(b) for b in range(3)]
@@ -243,7 +243,8 @@ def test_games_at_different_timesteps_are_each_planned_for_their_own_steps_left(
     data = states.data.copy()
     data[1, 6] = 396  # timestep: 4 steps left
     states = BatchState(LAYOUT, data)
-    agent = BayesNashAgent(shipped_types, BayesNashSettings(planning="batched", k=4, horizon=10, replan_every=10), "cramped_room")
+    agent = BayesNashAgent(shipped_types, BayesNashSettings(planning="batched", k=4, plan_steps=10, replan_every=10),
+                           "cramped_room")
     rng = np.random.default_rng(0)
     agent._records(3)
     agent._begin_step(states, rng)
@@ -259,8 +260,8 @@ def test_games_at_different_timesteps_are_each_planned_for_their_own_steps_left(
 
 
 def test_a_game_reset_mid_episode_starts_again_and_the_others_go_on() -> None:
-    agent = BayesNashAgent(cook_types(), BayesNashSettings(planning="batched", k=2, horizon=3, replan_every=3, leaf_value="none"),
-                           "cramped_room")
+    agent = BayesNashAgent(cook_types(), BayesNashSettings(planning="batched", k=2, plan_steps=3, replan_every=3,
+                                                           leaf_value="none"), "cramped_room")
     partner, rng = StayPolicy(), np.random.default_rng(3)
     state = start_state(LAYOUT, 2)
     agent.reset()
@@ -287,7 +288,7 @@ def test_a_game_reset_mid_episode_starts_again_and_the_others_go_on() -> None:
 
 
 def test_sibling_agents_act_together_as_they_act_alone() -> None:
-    settings_ = BayesNashSettings(planning="batched", k=3, horizon=4, leaf_value="none")
+    settings_ = BayesNashSettings(planning="batched", k=3, plan_steps=4, leaf_value="none")
     first = BayesNashAgent(cook_types(), settings_, "cramped_room")
     second = first.sibling()
     states = [varied_states(1, seed=7), varied_states(2, seed=8)]
@@ -355,7 +356,7 @@ def test_under_the_rule_a_games_plan_is_the_same_alone_or_in_a_batch() -> None:
     pairs = [(GreedyCook(0.3), UnstuckPolicy(Waiter())), (GreedyCook(0.1), Waiter())]
     beliefs = np.tile([0.7, 0.3], (state.num_games, 1))
     rule = stuck_on_stay_rule(state, 1, [0])
-    settings = PlanSettings(k=4, horizon=5, leaf_value="none")
+    settings = PlanSettings(k=4, plan_steps=5, leaf_value="none")
     steps_left = np.full(state.num_games, 100)
     batch = decide_batch(state, 0, pairs, beliefs, settings, [np.random.default_rng(b) for b in range(12)], steps_left,
                          "expected", rule=rule)

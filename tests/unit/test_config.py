@@ -51,7 +51,7 @@ def test_the_experiments_players_are_typed_without_retyping() -> None:
     assert len(agents) == 6 and all(isinstance(a, config.PlayerConfig) for a in agents)
     assert {a.kind for a in agents} == {config.PlayerKind.policy, config.PlayerKind.bayes_nash}
     assert all(isinstance(p, config.PlayerConfig) for p in exp.partners.values())
-    assert (exp.bayes_nash.k, exp.bayes_nash.horizon, exp.bayes_nash.leaf_value) == (2, 4, LeafValue.none)
+    assert (exp.bayes_nash.k, exp.bayes_nash.plan_steps, exp.bayes_nash.leaf_value) == (2, 4, LeafValue.none)
     pipeline = _compose("pipeline", ["experiment.bayes_nash.k=2"])
     assert isinstance(pipeline, config.PipelineConfig) and pipeline.experiment.bayes_nash.k == 2
     assert all(isinstance(a, config.PlayerConfig) for c in pipeline.experiment.conditions.values() for a in c.agents)

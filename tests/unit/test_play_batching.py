@@ -20,7 +20,7 @@ from bnash.policies.base import StayPolicy
 from tests.unit.test_bayes_nash_agent import GreedyCook
 
 LAYOUT = load_layout("cramped_room")
-SETTINGS = BayesNashSettings(planning="batched", k=3, horizon=4, leaf_value="none")
+SETTINGS = BayesNashSettings(planning="batched", k=3, plan_steps=4, leaf_value="none")
 
 
 def cook_types() -> list[PartnerType]:

@@ -47,7 +47,7 @@ def test_one_function_builds_a_spec_a_user_class_and_the_bayes_nash_agent() -> N
     assert isinstance(user, Waiter) and user.patience == 0.25 and user.layout_name == "cramped_room"
     bayes = PlayerConfig(name="BN", kind=PlayerKind.bayes_nash, types=["ppo_sp", {"name": "idle", "robot": "stay",
                                                                                      "human": "stay"}],
-                         bayes_nash=BayesNashSettings(k=2, horizon=3, leaf_value="none"))
+                         bayes_nash=BayesNashSettings(k=2, plan_steps=3, leaf_value="none"))
     agent = build_player(bayes, "cramped_room", model_seed=0, horizon_steps=50)
     assert isinstance(agent, BayesNashAgent) and agent.name == "BN" and agent.type_names == ["ppo_sp", "idle"]
     assert agent.horizon_steps == 50 and isinstance(agent.types[1].robot, StayPolicy)
@@ -99,5 +99,5 @@ def test_the_experiment_overrides_mirror_the_settings_and_replace_only_what_is_s
     assert [f.name for f in dataclasses.fields(BayesNashOverrides)] == [f.name for f in dataclasses.fields(BayesNashSettings)]
     overrides = BayesNashOverrides(k=8, leaf_value="none")
     assert overrides.given() == {"k": 8, "leaf_value": "none"}
-    applied = overrides.apply(BayesNashSettings(horizon=5))
-    assert (applied.k, applied.horizon, applied.leaf_value) == (8, 5, "none")
+    applied = overrides.apply(BayesNashSettings(plan_steps=5))
+    assert (applied.k, applied.plan_steps, applied.leaf_value) == (8, 5, "none")

@@ -20,7 +20,7 @@ from bnash.tracking import RunRecord
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 
-SWEEPER_PARAMS = {"agent.bayes_nash.k": "1,4", "agent.bayes_nash.horizon": "5,10", "partner.policy": "ppo_sp"}
+SWEEPER_PARAMS = {"agent.bayes_nash.k": "1,4", "agent.bayes_nash.plan_steps": "5,10", "partner.policy": "ppo_sp"}
 COMMAND_LINE = ["+sweep=k_horizon", "partner.policy=ppo_sp,h_proxy", "seeds=[0,1]"]
 
 
@@ -34,10 +34,10 @@ def _run(job: sweeps.SweepJob, status: str = "FINISHED", mean: float = 100.0, st
 def test_the_jobs_are_the_product_of_the_config_and_command_line_sweeps_with_typed_values() -> None:
     jobs = sweeps.sweep_jobs(SWEEPER_PARAMS, COMMAND_LINE)
     assert len(jobs) == 8  # the command line's partner.policy sweep replaces the config's single value
-    assert sweeps.sweep_axes(jobs) == {"agent.bayes_nash.k": [1, 4], "agent.bayes_nash.horizon": [5, 10],
+    assert sweeps.sweep_axes(jobs) == {"agent.bayes_nash.k": [1, 4], "agent.bayes_nash.plan_steps": [5, 10],
                                        "partner.policy": ["ppo_sp", "h_proxy"]}
     # A job's key is what the job itself computes from its overrides, so its run is found by it.
-    assert jobs[0].key == sweeps.job_key(["+sweep=k_horizon", "agent.bayes_nash.k=1", "agent.bayes_nash.horizon=5",
+    assert jobs[0].key == sweeps.job_key(["+sweep=k_horizon", "agent.bayes_nash.k=1", "agent.bayes_nash.plan_steps=5",
                                           "partner.policy=ppo_sp", "seeds=[0,1]"])
     (types_job,) = sweeps.sweep_jobs({"agent.types": "[ppo_sp,ppo_noop0.75]", "+ablation": "k1"}, [])
     assert types_job.values == {}  # nothing is swept: single values are not axes
@@ -48,7 +48,7 @@ def test_the_jobs_are_the_product_of_the_config_and_command_line_sweeps_with_typ
 
 def test_the_table_has_a_row_per_job_blank_where_a_job_failed_or_is_missing() -> None:
     jobs = sweeps.sweep_jobs(SWEEPER_PARAMS, [])
-    assert [j.values for j in jobs] == [{"agent.bayes_nash.k": k, "agent.bayes_nash.horizon": h}
+    assert [j.values for j in jobs] == [{"agent.bayes_nash.k": k, "agent.bayes_nash.plan_steps": h}
                                         for k in (1, 4) for h in (5, 10)]
     runs = [
         _run(jobs[0], mean=150.0, **{"bnash/constant_game_share": 0.25, "bnash/final_belief/ppo_sp": 0.5}),
@@ -70,7 +70,7 @@ def test_the_table_has_a_row_per_job_blank_where_a_job_failed_or_is_missing() ->
 
     grid = pivot_cells(rows, sweeps.sweep_axes(jobs), "mean")
     np.testing.assert_array_equal(grid, [[150.0, np.nan], [170.0, np.nan]])
-    np.testing.assert_array_equal(pivot_cells(rows, {"agent.bayes_nash.horizon": [5, 10]}, "mean",
+    np.testing.assert_array_equal(pivot_cells(rows, {"agent.bayes_nash.plan_steps": [5, 10]}, "mean",
                                               fixed={"agent.bayes_nash.k": 4}), [170.0, np.nan])
 
 
@@ -101,7 +101,7 @@ def test_the_files_show_blank_cells_and_the_figure_draws_every_shape(tmp_path: P
     # One numeric axis: a line per facet; none numeric, or nothing swept: bars.
     for axes in ({"agent.bayes_nash.k": [1, 4], "partner.policy": ["ppo_sp", "h_proxy"]},
                  {"partner.policy": ["ppo_sp", "h_proxy"]}, {}):
-        kept = [r for r in rows if r["agent.bayes_nash.horizon"] == 5 and (axes or r["agent.bayes_nash.k"] == 1)]
+        kept = [r for r in rows if r["agent.bayes_nash.plan_steps"] == 5 and (axes or r["agent.bayes_nash.k"] == 1)]
         path = sweep_figure_png(kept[:len(kept) if axes else 1], axes, tmp_path / f"{len(axes)}.png", "t")
         assert path.stat().st_size > 5000
 
