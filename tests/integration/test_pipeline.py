@@ -18,14 +18,17 @@ pytestmark = [pytest.mark.slow, pytest.mark.data]
 def test_pipeline_trains_every_stage_then_runs_the_experiments(human_data_dir: Path, tmp_path: Path, capsys) -> None:
     mlruns = tmp_path / "mlruns"
     stages = [f"{stage}.{o}" for stage in ("sp", "noop", "ppo_bc") for o in [*TINY_PPO, f"tracking.root={mlruns}"]]
+    # Two noop rates, in parallel on Ray (the experiments' types need 0.75): the five of the shipped
+    # population are test_train's, and three more trainings here would add a minute to the suite.
     main(["pipeline", "seeds=[3]", f"models_root={tmp_path / 'models'}", f"run_root={tmp_path / 'runs'}",
-          f"data.data_dir={human_data_dir}", *stages, "bc.max_epochs=1", f"bc.tracking.root={mlruns}",
+          f"data.data_dir={human_data_dir}", *stages, "noop.noop_probs=[0.75,1.0]", "bc.max_epochs=1",
+          f"bc.tracking.root={mlruns}",
           "experiment.episodes_per_seed=2", "experiment.env.horizon_steps=30", "experiment.gif=false",
           "experiment.parallel=false", "experiment.bayes_nash.k=2", "experiment.bayes_nash.plan_steps=3",
           f"experiment.tracking.root={mlruns}", f"experiment.output_dir={tmp_path / 'out'}",
           f"hydra.run.dir={tmp_path / 'h'}"])
     models = tmp_path / "models" / "cramped_room"
-    names = ["ppo_sp", "ppo_noop0", "ppo_noop0.25", "ppo_noop0.5", "ppo_noop0.75", "ppo_noop1", "bc", "h_proxy", "ppo_bc"]
+    names = ["ppo_sp", "ppo_noop0.75", "ppo_noop1", "bc", "h_proxy", "ppo_bc"]
     for name in names:
         assert load_policy(models / f"{name}_s3.pt").metadata["seed"] == 3, name
     assert load_policy(models / "ppo_bc_s3.pt").metadata["partner"] == "fixed"
