@@ -59,32 +59,53 @@ def check_exposure(host: str, secret: str | None, command: str = "bnash play") -
                          " serves plain HTTP, so put TLS in front of it (see the README)")
 
 
-class SharedSecret:
+class KeyGate:
+    """Asks a request for a key: ``Authorization: Bearer <key>``, or the cookie that the link
+    ``?key=<key>`` sets (an HMAC, ``cookie_value``, HttpOnly, SameSite=Strict) while redirecting to the
+    same page without the key. ``is_key`` compares a presented key in constant time. ``bnash play``'s
+    secret and ``bnash study run``'s researcher page are gates of this kind."""
+
+    def __init__(self, is_key: Callable[[str], bool], cookie: str, cookie_value: str, refusal: str) -> None:
+        self._is_key, self.cookie, self.cookie_value, self.refusal = is_key, cookie, cookie_value, refusal
+
+    def presented(self, request: web.Request) -> bool:
+        """Whether ``request`` carries the key: as a bearer token or as the cookie."""
+        auth = request.headers.get("Authorization", "")
+        if auth.startswith("Bearer ") and self._is_key(auth[len("Bearer "):]):
+            return True
+        cookie = request.cookies.get(self.cookie)
+        return cookie is not None and hmac.compare_digest(cookie.encode(), self.cookie_value.encode())
+
+    def follow_key_link(self, request: web.Request) -> None:
+        """If ``request`` is the link with the key, raise the redirect that proves it in a cookie and
+        sends the browser on without the key."""
+        key = request.query.get("key")
+        if key is not None and request.method == "GET" and self._is_key(key):
+            found = web.HTTPSeeOther(location=str(request.rel_url.without_query_params("key")))
+            found.set_cookie(self.cookie, self.cookie_value, httponly=True, samesite="Strict")
+            raise found
+
+    def check(self, request: web.Request) -> None:
+        """Follow the key link, or raise 401 unless the request carries the key."""
+        self.follow_key_link(request)
+        if not self.presented(request):
+            raise web.HTTPUnauthorized(text=self.refusal)
+
+    @web.middleware
+    async def middleware(self, request: web.Request, handler: Handler) -> web.StreamResponse:
+        """Every route asks for the key."""
+        self.check(request)
+        return await handler(request)
+
+
+class SharedSecret(KeyGate):
     """The aiohttp middleware that asks every request for the secret (see the module docstring)."""
 
     def __init__(self, secret: str) -> None:
         self._digest = hashlib.sha256(secret.encode()).digest()
-        self.cookie_value = hmac.new(secret.encode(), _COOKIE_CONTEXT, hashlib.sha256).hexdigest()
+        super().__init__(self._is_secret, COOKIE, hmac.new(secret.encode(), _COOKIE_CONTEXT, hashlib.sha256).hexdigest(),
+                         "this server asks for its secret: open the link with ?key=<secret>,"
+                         " or send 'Authorization: Bearer <secret>'\n")
 
     def _is_secret(self, presented: str) -> bool:
         return hmac.compare_digest(hashlib.sha256(presented.encode()).digest(), self._digest)
-
-    def presented(self, request: web.Request) -> bool:
-        """Whether ``request`` carries the secret: as a bearer token or as the cookie."""
-        auth = request.headers.get("Authorization", "")
-        if auth.startswith("Bearer ") and self._is_secret(auth[len("Bearer "):]):
-            return True
-        return hmac.compare_digest(request.cookies.get(COOKIE, ""), self.cookie_value)
-
-    @web.middleware
-    async def middleware(self, request: web.Request, handler: Handler) -> web.StreamResponse:
-        key = request.query.get("key")
-        if key is not None and request.method == "GET" and self._is_secret(key):
-            # The link with the key: prove it in a cookie, and send the browser on without the key.
-            found = web.HTTPSeeOther(location=str(request.rel_url.without_query_params("key")))
-            found.set_cookie(COOKIE, self.cookie_value, httponly=True, samesite="Strict")
-            raise found
-        if not self.presented(request):
-            raise web.HTTPUnauthorized(text="this server asks for its secret: open the link with ?key=<secret>,"
-                                            " or send 'Authorization: Bearer <secret>'\n")
-        return await handler(request)

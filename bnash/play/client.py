@@ -138,9 +138,11 @@ def play_remote_games(ws_url: str, players: list[Policy], seed: int = 0, **kwarg
 
 @contextlib.contextmanager
 def server_process(overrides: list[str], log_path: Path, startup_s: float = 180.0,
-                   nice: int = 0, env: dict[str, str] | None = None) -> Iterator[tuple[str, int]]:
-    """Run ``bnash play port=0 <overrides>`` in its own process, its output in ``log_path``; yield
-    its URL and pid once it serves, and stop it with SIGINT on exit (every live game is recorded).
+                   nice: int = 0, env: dict[str, str] | None = None,
+                   command: tuple[str, ...] = ("play",)) -> Iterator[tuple[str, int]]:
+    """Run ``bnash play port=0 <overrides>`` (or another serving ``command``, e.g. ``("study", "run")``)
+    in its own process, its output in ``log_path``; yield its URL and pid once it serves, and stop it
+    with SIGINT on exit (every live game is recorded) unless it has stopped already.
 
     ``nice`` (negative needs root) puts the server ahead of the machine's other jobs: it gets a
     session of its own, and so a scheduler autogroup of its own where the kernel has them, whose
@@ -155,7 +157,7 @@ def server_process(overrides: list[str], log_path: Path, startup_s: float = 180.
 
     log_path.parent.mkdir(parents=True, exist_ok=True)
     with log_path.open("wb") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "bnash.cli", "play", "port=0", *overrides], stdout=out,
+        proc = subprocess.Popen([sys.executable, "-m", "bnash.cli", *command, "port=0", *overrides], stdout=out,
                                 stderr=subprocess.STDOUT, start_new_session=bool(nice),
                                 preexec_fn=prioritise if nice else None, env={**os.environ, **(env or {})})
     try:
@@ -165,7 +167,8 @@ def server_process(overrides: list[str], log_path: Path, startup_s: float = 180.
             if found:
                 break
             if proc.poll() is not None or time.monotonic() > end:
-                raise RuntimeError(f"bnash play did not start (exit code {proc.poll()}):\n{log_path.read_text()}")
+                raise RuntimeError(f"bnash {' '.join(command)} did not start (exit code {proc.poll()}):\n"
+                                   f"{log_path.read_text()}")
             time.sleep(0.1)
         yield found.group(1), proc.pid
     finally:

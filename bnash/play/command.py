@@ -6,13 +6,14 @@ import asyncio
 import dataclasses
 import logging
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from bnash.config import PlayConfig, PlayerConfig
-from bnash.env.layouts import load_layout
+from bnash.env.layouts import Layout, load_layout
 from bnash.play.access import check_exposure, secret_from_env
 from bnash.play.server import PlayServer, PlaySettings
 from bnash.play.workers import AgentBuild
@@ -29,6 +30,23 @@ def agent_label(cfg: PlayerConfig) -> str:
         return player_label(cfg)
     types = ", ".join(map(str, cfg.types))
     return f"{cfg.name or 'Bayes-Nash'} (types {types}; k={cfg.bayes_nash.k}, H={cfg.bayes_nash.horizon})"
+
+
+@dataclass(frozen=True)
+class PlayAgent:
+    """An agent as a server plays it: how a worker builds it, its spec as every trial records it, and
+    its label on the page."""
+
+    build: AgentBuild
+    spec: dict[str, Any]
+    label: str
+
+
+def play_agent(cfg: PlayConfig, layout: Layout) -> PlayAgent:
+    """The agent of ``cfg`` on ``layout`` (not built: :func:`check_play` builds it once to check it)."""
+    build = AgentBuild(cfg.agent, cfg.models_root, layout.name, cfg.model_seed, cfg.horizon_steps)
+    recorded: dict[str, Any] = dataclasses.asdict(cfg.agent) | {"model_seed": cfg.model_seed, "models_root": cfg.models_root}
+    return PlayAgent(build, recorded, agent_label(cfg.agent))
 
 
 def check_play(cfg: PlayConfig) -> PlaySettings:
@@ -48,13 +66,12 @@ def check_play(cfg: PlayConfig) -> PlaySettings:
             raise ValueError(f"{key} must be a positive integer, got {getattr(cfg, key)}")
     secret = secret_from_env()
     check_exposure(cfg.host, secret)  # beyond loopback, only with a secret that every route asks for
-    build = AgentBuild(cfg.agent, cfg.models_root, layout.name, cfg.model_seed, cfg.horizon_steps)
+    agent = play_agent(cfg, layout)
     try:
-        build.make()  # an unknown spec, a missing model or a bad setting stops here, not in a tab
+        agent.build.make()  # an unknown spec, a missing model or a bad setting stops here, not in a tab
     except (ValueError, FileNotFoundError) as err:
-        raise ValueError(f"agent {agent_label(cfg.agent)!r}: {err}") from err
-    recorded: dict[str, Any] = dataclasses.asdict(cfg.agent) | {"model_seed": cfg.model_seed, "models_root": cfg.models_root}
-    return PlaySettings(layout=layout, build=build, agent_spec=recorded, agent_label=agent_label(cfg.agent),
+        raise ValueError(f"agent {agent.label!r}: {err}") from err
+    return PlaySettings(layout=layout, build=agent.build, agent_spec=agent.spec, agent_label=agent.label,
                         human_seat=cfg.human_seat, horizon_steps=cfg.horizon_steps, tick_ms=cfg.tick_ms,
                         tile_px=cfg.tile_px, max_games=cfg.max_games, agent_processes=cfg.agent_processes,
                         data_dir=Path(cfg.data_dir), seed=cfg.seed, secret=secret)

@@ -11,8 +11,8 @@ Files, for ``data_dir`` and a layout:
   ``journal/done/``; journals left behind by a crash are finalized by :func:`recover_journals`.
 - ``<cache>/<layout>/play.npz`` (``bnash.data.trials``'s format, split ``play``): every recorded
   game of the layout, game id = the order in which games were finalized; its per-game metadata
-  (the agent's spec, the tick length, the person's seat, the participant, ...) in
-  ``<cache>/<layout>/play_games.json``.
+  (the agent's spec, the tick length, the person's seat, the participant, a study game's
+  ``STUDY_META_KEY`` fields, ...) in ``<cache>/<layout>/play_games.json``.
 - ``<cache>/<layout>/play_trials.csv``: the same steps in the 2019 trials' columns (``state``,
   ``joint_action`` and ``next_state`` as Python repr strings of the 2019 format, ``reward`` at 5
   per soup, ``reward_norm`` at 20, ``score``, ``time_left``, ``layout_name``, ``workerid_num``,
@@ -57,6 +57,9 @@ from bnash.play.latency import percentile_summary
 JOURNAL_FORMAT: Final = "bnash-play-journal"
 JOURNAL_VERSION: Final = 1
 FSYNC_EVERY_S: Final = 2.0  # a machine crash loses at most this much of a game; a process crash, one step
+# A study game's fields (bnash.study.store.game_study_fields): its journal header carries them under
+# this key, and its play_games.json entry gets them as they are.
+STUDY_META_KEY: Final = "study"
 REWARD_2019_PER_SOUP: Final = 5  # the 2019 ``reward`` column counts 5 per soup (``reward_norm``: 20)
 CSV_NAME: Final = "play_trials.csv"
 #: The 2019 trials' columns first (REFERENCE §2), then bnash's own.
@@ -343,6 +346,12 @@ def finalize_journal(data_dir: str | Path, path: Path, ended: str | None = None)
     return result
 
 
+def _study_name(record: dict[str, Any]) -> str | None:
+    """The study a journal header or metadata entry belongs to; None for a game of ``bnash play``."""
+    study = record.get(STUDY_META_KEY)
+    return study.get("name") if isinstance(study, dict) else None
+
+
 def _add_game(data_dir: Path, layout: Layout, journal: Journal, ended: str) -> FinalizedGame:
     head, steps = journal.header, journal.steps
     existing = _existing_play(data_dir, layout)
@@ -352,7 +361,8 @@ def _add_game(data_dir: Path, layout: Layout, journal: Journal, ended: str) -> F
         if meta["uid"] == head["uid"]:
             return FinalizedGame(layout.name, int(meta["game"]), int(meta["steps"]), meta)
     game = num_games
-    round_num = sum(1 for g in games if g["participant"] == head["participant"])
+    # The person's games before this one (a study's participant is an index of its own: its games only).
+    round_num = sum(1 for g in games if g["participant"] == head["participant"] and _study_name(g) == _study_name(head))
     meta = {
         "game": game, "uid": head["uid"], "participant": head["participant"], "round_num": round_num,
         "agent": head["agent"], "tick_ms": head["tick_ms"], "human_seat": head["human_seat"],
@@ -362,6 +372,8 @@ def _add_game(data_dir: Path, layout: Layout, journal: Journal, ended: str) -> F
         "agent_ms": percentile_summary([s["agent_ms"] for s in steps if s.get("agent_ms") is not None]),
         "journal": str(Path("play") / "journal" / "done" / journal.path.name),
     }
+    if STUDY_META_KEY in head:
+        meta[STUDY_META_KEY] = head[STUDY_META_KEY]
     new = journal_trials(layout, journal, game)
     merged = new if existing is None else _concat(existing, new)
     # The metadata first: a crash before the data leaves an entry that the next game replaces.

@@ -11,7 +11,9 @@ are made in one batched call. Requests go down a pipe and replies come back in o
 loop reads them when the pipe is readable, so no thread waits on a worker. The workers are forked
 before the server starts any thread, so they start with the code the server has loaded
 (``bnash play`` serves after 7 s here, 14 s with ``spawn``), and build their agents from
-:class:`AgentBuild`, one torch thread each.
+:class:`AgentBuild`, one torch thread each. A server may play several agents: the pool takes a
+mapping of builds by name (``bnash play`` has one; ``bnash study run`` one per condition, layout and
+the practice partner), and each game names the build its agent comes from.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import multiprocessing
 import multiprocessing.connection
 import traceback
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -55,7 +58,7 @@ class AgentBuild:
         return build_player(self.player, self.layout, self.model_seed, self.models_root, self.horizon_steps)
 
 
-def _serve(conn: multiprocessing.connection.Connection, build: AgentBuild,
+def _serve(conn: multiprocessing.connection.Connection, builds: Mapping[str, AgentBuild],
            server_ends: list[multiprocessing.connection.Connection]) -> None:
     """A worker's loop until the pipe closes: it takes every request waiting, makes the plans among
     them together (:func:`_plan_waiting`), handles the rest one by one, and replies to each in order."""
@@ -68,9 +71,7 @@ def _serve(conn: multiprocessing.connection.Connection, build: AgentBuild,
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the server's: it ends the games, then the workers
 
     torch.set_num_threads(1)
-    layout = load_layout(build.layout)
-    seats: dict[str, AgentSeat] = {}
-    agents = _AgentMaker(build)
+    worker = _WorkerGames(builds)
     while True:
         try:
             requests = [conn.recv()]
@@ -78,12 +79,12 @@ def _serve(conn: multiprocessing.connection.Connection, build: AgentBuild,
                 requests.append(conn.recv())
         except EOFError:
             return
-        planned = _plan_waiting(requests, seats, layout)
+        planned = _plan_waiting(requests, worker.seats, worker.game_layouts)
         for i, (kind, key, payload) in enumerate(requests):
             if i in planned:
                 conn.send(planned[i])
                 continue
-            conn.send(_handle(kind, key, payload, seats, layout, build, agents))
+            conn.send(_handle(kind, key, payload, worker))
 
 
 class _AgentMaker:
@@ -103,11 +104,38 @@ class _AgentMaker:
         return agent
 
 
-def _plan_waiting(requests: list[tuple[str, str, Any]], seats: dict[str, AgentSeat],
-                  layout: Layout) -> dict[int, tuple[str, Any]]:
+class _WorkerGames:
+    """A worker's live games (their agents' seats and layouts, by game uid), and an agent maker per
+    build: Bayes-Nash siblings share type policies only within one build."""
+
+    def __init__(self, builds: Mapping[str, AgentBuild]) -> None:
+        self.builds = dict(builds)
+        self.layouts = {name: load_layout(b.layout) for name, b in self.builds.items()}
+        self.makers = {name: _AgentMaker(b) for name, b in self.builds.items()}
+        self.seats: dict[str, AgentSeat] = {}
+        self.game_layouts: dict[str, Layout] = {}
+
+    def new(self, uid: str, seat: int, seed: int, build: str) -> None:
+        if build not in self.builds:
+            raise ValueError(f"unknown agent build {build!r}; this server has {', '.join(self.builds)}")
+        self.seats[uid] = AgentSeat(self.makers[build].make(), seat, self.builds[build].horizon_steps,
+                                    np.random.default_rng(seed))
+        self.game_layouts[uid] = self.layouts[build]
+
+    def state(self, uid: str, row: list[int]) -> BatchState:
+        return BatchState(self.game_layouts[uid], np.array([row], dtype=np.int32))
+
+    def end(self, uid: str) -> None:
+        self.seats.pop(uid, None)
+        self.game_layouts.pop(uid, None)
+
+
+def _plan_waiting(requests: list[tuple[str, str, Any]], seats: Mapping[str, AgentSeat],
+                  layout: Layout | Mapping[str, Layout]) -> dict[int, tuple[str, Any]]:
     """The replies to the ``plan`` requests among ``requests`` that come before any other kind (so
     no game is planned before a request it was sent after), for distinct games, planned together
-    (:func:`bnash.play.game.plan_together`); the rest are left to :func:`_handle`, in order."""
+    (:func:`bnash.play.game.plan_together`); the rest are left to :func:`_handle`, in order.
+    ``layout``: every game's, or each game's by its key."""
     index: list[int] = []
     for i, (kind, key, _) in enumerate(requests):
         if kind != "plan" or key not in seats or any(requests[j][1] == key for j in index):
@@ -115,37 +143,35 @@ def _plan_waiting(requests: list[tuple[str, str, Any]], seats: dict[str, AgentSe
         index.append(i)
     if len(index) < 2:
         return {}  # one plan: _handle makes it, as before
-    def state(row: list[int]) -> BatchState:
-        return BatchState(layout, np.array([row], dtype=np.int32))
+    def state(key: str, row: list[int]) -> BatchState:
+        return BatchState(layout if isinstance(layout, Layout) else layout[key], np.array([row], dtype=np.int32))
 
     try:
         plans = plan_together([seats[requests[i][1]] for i in index],
-                              [(state(requests[i][2][0]), np.array([requests[i][2][1]]), state(requests[i][2][2]))
-                               for i in index])
+                              [(state(requests[i][1], requests[i][2][0]), np.array([requests[i][2][1]]),
+                                state(requests[i][1], requests[i][2][2])) for i in index])
     except Exception:
         failure = traceback.format_exc()  # the games may have observed already: none is planned again
         return {i: ("error", failure) for i in index}
     return {i: ("ok", plan) for i, plan in zip(index, plans, strict=True)}
 
 
-def _handle(kind: str, key: str, payload: Any, seats: dict[str, AgentSeat], layout: Layout, build: AgentBuild,
-            agents: _AgentMaker) -> tuple[str, Any]:
+def _handle(kind: str, key: str, payload: Any, worker: _WorkerGames) -> tuple[str, Any]:
     """One request's reply: ``("ok", value)`` or ``("error", traceback)``."""
     from bnash.play.recording import finalize_journal, recover_journals
 
     try:
         if kind == "new":
-            seat, seed = payload
-            seats[key] = AgentSeat(agents.make(), seat, build.horizon_steps, np.random.default_rng(seed))
+            seat, seed, build = payload
+            worker.new(key, seat, seed, build)
             reply: Any = None
         elif kind == "begin":
-            reply = seats[key].begin(BatchState(layout, np.array([payload], dtype=np.int32)))
+            reply = worker.seats[key].begin(worker.state(key, payload))
         elif kind == "plan":
             previous, joint, row = payload
-            reply = seats[key].plan(BatchState(layout, np.array([previous], dtype=np.int32)), np.array([joint]),
-                                    BatchState(layout, np.array([row], dtype=np.int32)))
+            reply = worker.seats[key].plan(worker.state(key, previous), np.array([joint]), worker.state(key, row))
         elif kind == "end":
-            seats.pop(key, None)
+            worker.end(key)
             reply = None
         elif kind == "finalize":
             data_dir, path = payload
@@ -153,7 +179,8 @@ def _handle(kind: str, key: str, payload: Any, seats: dict[str, AgentSeat], layo
         elif kind == "recover":
             reply = recover_journals(payload)
         elif kind == "warm_up":
-            _warm_up(build, layout)
+            for name, build in worker.builds.items():
+                _warm_up(build, worker.layouts[name])
             gc.collect()
             gc.freeze()  # the loaded code and models leave the collector's reach: no plan stalls on a full collection
             reply = None
@@ -182,11 +209,11 @@ class Worker:
 
     _server_ends: ClassVar[list[multiprocessing.connection.Connection]] = []  # every worker's pipe end in the server
 
-    def __init__(self, build: AgentBuild, name: str) -> None:
+    def __init__(self, builds: Mapping[str, AgentBuild], name: str) -> None:
         ctx = multiprocessing.get_context("fork")
         self._conn, child = ctx.Pipe()
         Worker._server_ends.append(self._conn)
-        self.process = ctx.Process(target=_serve, args=(child, build, list(Worker._server_ends)), name=name, daemon=True)
+        self.process = ctx.Process(target=_serve, args=(child, builds, list(Worker._server_ends)), name=name, daemon=True)
         self.process.start()
         child.close()
         self._waiting: deque[asyncio.Future[Any]] = deque()
@@ -247,25 +274,30 @@ class Worker:
 
 class WorkerPool:
     """``agent_processes`` workers for the agents, each game placed on the least busy, and one more
-    that records finished games (so that writing a trial never delays a tick)."""
+    that records finished games (so that writing a trial never delays a tick). ``builds``: the
+    agents the server plays, by name; every worker can build each of them."""
 
-    def __init__(self, build: AgentBuild, agent_processes: int) -> None:
-        self.agents = [Worker(build, f"bnash-play-agent-{i}") for i in range(agent_processes)]
-        self.recorder = Worker(build, "bnash-play-recorder")
+    def __init__(self, builds: Mapping[str, AgentBuild], agent_processes: int) -> None:
+        if not builds:
+            raise ValueError("a worker pool needs at least one agent build")
+        self.builds = dict(builds)
+        self.agents = [Worker(self.builds, f"bnash-play-agent-{i}") for i in range(agent_processes)]
+        self.recorder = Worker(self.builds, "bnash-play-recorder")
         self._games: dict[str, Worker] = {}
 
     async def ready(self) -> None:
         """Wait until every worker has started; the agent workers warm up their agents' code first."""
         await asyncio.gather(*(w.call("warm_up") for w in self.agents), self.recorder.call("ping"))
 
-    async def new_game(self, uid: str, seat: int, seed: int, row: list[int]) -> Plan:
-        """Build the game's agent in the worker with the fewest games and plan its first action."""
+    async def new_game(self, uid: str, seat: int, seed: int, row: list[int], build: str) -> Plan:
+        """Build the game's agent from ``builds[build]`` in the worker with the fewest games and plan
+        its first action."""
         counts = {id(w): 0 for w in self.agents}
         for w in self._games.values():
             counts[id(w)] += 1
         worker = min(self.agents, key=lambda w: counts[id(w)])
         self._games[uid] = worker
-        await worker.call("new", uid, (seat, seed))
+        await worker.call("new", uid, (seat, seed, build))
         plan: Plan = await worker.call("begin", uid, row)
         return plan
 

@@ -47,6 +47,7 @@ from typing import IO, Any, Final
 
 from filelock import FileLock, Timeout
 
+from bnash.play.recording import STUDY_META_KEY  # a study game's entry in play_games.json and its journal header
 from bnash.study.design import Page, PageKind, Round, participant_order, participant_pages, participant_schedule
 from bnash.study.schema import QuestionKind, StudyConfig
 
@@ -56,7 +57,6 @@ LOG_FILE: Final = "study_log.jsonl"
 EVENT_KINDS: Final = ("header", "session", "step", "game", "answer", "dropped", "resumed", "finished")
 
 # --- a study game's fields in the play split's metadata ---
-STUDY_META_KEY: Final = "study"  # a study game's play_games.json entry (and journal header): {"study": {...}}
 META_NAME: Final = "name"
 META_TOKEN_HASH: Final = "token_hash"
 META_PARTICIPANT: Final = "participant"

@@ -1,47 +1,10 @@
-// bnash play: the page. The server runs the game; this draws its frames and what the agent thinks,
-// and sends the key presses. Messages are described in bnash/play/server.py.
+// bnash play: the page. One game at a time with the server's one agent (game.js draws it); the
+// participant id comes from the address, ?participant=7.
 "use strict";
-const KEYS = { ArrowUp: "north", ArrowDown: "south", ArrowRight: "east", ArrowLeft: "west", " ": "interact" };
-const TYPE_COLOURS = ["#e2602a", "#3c8dde", "#8fc43a", "#c05ad8", "#e8c030", "#40c0b0"];
-const $ = (id) => document.getElementById(id);
 const participant = new URLSearchParams(location.search).get("participant");
-const bnash = { ws: null, hello: null, playing: false, trace: [], last: null };
-window.bnash = bnash;  // for researchers (and the tests) to look at
-
-function connect() {
-  const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`);
-  bnash.ws = ws;
-  ws.onmessage = (event) => handle(JSON.parse(event.data));
-  ws.onclose = () => { bnash.playing = false; overlay("The connection to the server closed. Reload the page to play again.", false); };
-}
-
-function overlay(text, button, label) {
-  $("overlay").classList.toggle("hidden", text === null);
-  if (text !== null) $("message").textContent = text;
-  $("start").disabled = !button;
-  $("start").style.display = button ? "" : "none";
-  if (label) $("start").textContent = label;
-}
 
 function start() {
-  if (!bnash.ws || bnash.ws.readyState !== WebSocket.OPEN || bnash.playing) return;
-  bnash.trace = [];
-  $("start").blur();  // space is the interact key: it must not press the button again
-  bnash.ws.send(JSON.stringify({ type: "start", participant: participant === null ? null : Number(participant) }));
-  overlay("Starting…", false);
-}
-
-function handle(msg) {
-  bnash.last = msg;
-  if (msg.type === "hello") return setup(msg);
-  if (msg.type === "state") return showState(msg);
-  if (msg.type === "agent") return showAgent(msg);
-  if (msg.type === "end") {
-    bnash.playing = false;
-    const kept = msg.recorded ? ` Recorded as play game ${msg.game}.` : "";
-    return overlay(`Game over: score ${msg.score} in ${msg.steps} steps.${kept}`, true, "Play again");
-  }
-  if (msg.type === "error") return overlay(msg.message, true, "Try again");
+  startGame({ type: "start", participant: participant === null ? null : Number(participant) });
 }
 
 function setup(hello) {
@@ -52,70 +15,14 @@ function setup(hello) {
   overlay(`You are the ${hello.colour} chef. Cook onion soups with your partner: 3 onions in the pot, wait, take it out with a dish, serve it.`, true, "Start");
 }
 
-function showState(msg) {
-  bnash.lastState = msg;
-  if (!bnash.playing) { bnash.playing = true; overlay(null); }
-  if (msg.frame) $("frame").src = msg.frame;
-  $("score").textContent = msg.score;
-  const left = Math.max(0, msg.time_left_s);
-  $("time").textContent = `${Math.floor(left / 60)}:${String(Math.floor(left % 60)).padStart(2, "0")}`;
-  $("step").textContent = `${msg.t} / ${msg.horizon_steps}`;
-  $("lateness").textContent = `${msg.lateness_ms.toFixed(1)} ms`;
-}
-
-function showAgent(msg) {
-  $("agent-ms").textContent = msg.agent_ms === null ? "–" : `${msg.agent_ms.toFixed(1)} ms`;
-  $("belief-block").style.display = msg.kind === "bayes_nash" ? "" : "none";
-  if (msg.kind !== "bayes_nash") return;
-  const box = $("belief");
-  if (box.children.length !== msg.types.length) {
-    box.innerHTML = "";
-    msg.types.forEach((name, i) => {
-      const row = document.createElement("div");
-      row.className = "type";
-      row.innerHTML = `<div class="label"><span></span><span class="p"></span></div><div class="bar"><div class="fill"></div></div>`;
-      row.querySelector(".label span").textContent = name;
-      row.querySelector(".fill").style.background = TYPE_COLOURS[i % TYPE_COLOURS.length];
-      box.appendChild(row);
-    });
-  }
-  msg.belief.forEach((p, i) => {
-    const row = box.children[i];
-    row.classList.toggle("chosen", i === msg.chosen);
-    row.querySelector(".fill").style.width = `${(100 * p).toFixed(1)}%`;
-    row.querySelector(".p").textContent = p.toFixed(2);
-  });
-  $("chosen").textContent = msg.types[msg.chosen];
-  $("equilibria").textContent = msg.num_equilibria === null ? "–" : msg.num_equilibria;
-  $("pareto").textContent = msg.num_pareto === null ? "–" : msg.num_pareto;
-  bnash.trace.push(msg.belief);
-  drawTrace(msg.types.length);
-}
-
-function drawTrace(numTypes) {
-  // The belief over the game so far: one line per type, time left to right.
-  const canvas = $("trace"), ctx = canvas.getContext("2d");
-  const n = bnash.hello ? bnash.hello.horizon_steps : bnash.trace.length;
-  ctx.clearRect(0, 0, canvas.width, canvas.height);
-  for (let k = 0; k < numTypes; k++) {
-    ctx.strokeStyle = TYPE_COLOURS[k % TYPE_COLOURS.length];
-    ctx.beginPath();
-    bnash.trace.forEach((b, t) => {
-      const x = (t / Math.max(1, n)) * canvas.width, y = (1 - b[k]) * (canvas.height - 4) + 2;
-      if (t === 0) ctx.moveTo(x, y); else ctx.lineTo(x, y);
-    });
-    ctx.stroke();
-  }
-}
-
-document.addEventListener("keydown", (event) => {
-  const action = KEYS[event.key];
-  if (action === undefined) {
-    if (event.key === "Enter" && !bnash.playing) start();
-    return;
-  }
-  event.preventDefault();  // arrows and space must not scroll the page
-  if (bnash.playing && bnash.ws.readyState === WebSocket.OPEN) bnash.ws.send(JSON.stringify({ type: "action", action }));
+connect("/ws", {
+  onHello: setup,
+  onEnd: (msg) => {
+    const kept = msg.recorded ? ` Recorded as play game ${msg.game}.` : "";
+    overlay(`Game over: score ${msg.score} in ${msg.steps} steps.${kept}`, true, "Play again");
+  },
+  onError: (msg) => overlay(msg.message, true, "Try again"),
+  onClose: () => overlay("The connection to the server closed. Reload the page to play again.", false),
+  onEnter: start,
 });
 $("start").addEventListener("click", start);
-connect();
