@@ -382,6 +382,22 @@ def _study_command(command: str, cfg: DictConfig, run: Callable[[StudyCommandCon
 
 
 @hydra.main(config_path=CONF_DIR, config_name="study", version_base="1.3")
+def study_run(cfg: DictConfig) -> None:
+    # Not _study_command's: a refusal here is a setting or the exposure, before any worker starts.
+    from bnash.study.run import COMMAND, check_study_run, run_command
+    from bnash.study.store import StudyStoreError
+    from bnash.study.tokens import TokenError
+
+    conf = _to_object(cfg)  # the study's agents, layouts and texts are checked here
+    assert isinstance(conf, StudyCommandConfig)
+    try:
+        settings = check_study_run(conf)
+    except (ValueError, TokenError, StudyStoreError) as err:
+        sys.exit(f"{COMMAND}: {err}")
+    run_command(conf, settings)
+
+
+@hydra.main(config_path=CONF_DIR, config_name="study", version_base="1.3")
 def study_tokens(cfg: DictConfig) -> None:
     from bnash.study.tokens import tokens_command
 
@@ -416,7 +432,7 @@ COMMANDS: dict[tuple[str, ...], tuple[Callable[[], None], str]] = {
     ("train", "bc"): (train_bc, "behaviour-clone the human trials: BC (train split) and H_proxy (test split)"),
     ("tracking", "serve"): (tracking_serve, "a shared MLflow server on PostgreSQL with basic auth, for clusters"),
     ("play",): (play, "play with an agent in the browser, its belief live; records the play split"),
-    # ("study", "run"): the study's web server (consent to completion code), on bnash.study's modules.
+    ("study", "run"): (study_run, "serve a user study: token links, consent, practice, the conditions, questions"),
     ("study", "tokens"): (study_tokens, "write a study's single-use participant links (conf/study/<name>.yaml)"),
     ("study", "export"): (study_export, "a study's sessions, games and answers as CSVs, with a data dictionary"),
     ("study", "analyze"): (study_analyze, "a study's returns and answers per condition, paired tests, order effects"),

@@ -1,5 +1,6 @@
-# bnash study tokens|export|analyze (and run): one study of conf/study/, chosen with study=<name>,
-# and where its files go. `bnash study tokens study=example n=40` writes 40 participant links.
+# bnash study run|tokens|export|analyze: one study of conf/study/, chosen with study=<name>, where
+# its files go, and its server. `bnash study tokens study=example n=40` writes 40 participant links;
+# `bnash study run study=example` serves them.
 defaults:
   - study_command_schema
   - study: example
@@ -17,6 +18,13 @@ export_dir: export           # under study_dir: sessions.csv, games.csv, answers
 analysis_dir: analysis       # under study_dir: analysis.json, analysis.md, the figures
 tracking:
   experiment: bnash-study
+# bnash study run: the server
+host: 127.0.0.1              # this machine only; any other address needs the tokens and the researcher's secret
+port: 8766                   # base_url's port; 0: any free port
+max_games: 8                 # concurrent games, one per participant's tab
+agent_processes: 2           # worker processes the agents plan in
+drop_after_s: 900            # a session without a tab or an event this long is marked dropped
+secure_cookie: false         # true behind TLS (https): the session cookies are then sent over https only
 
 hydra:
   output_subdir: null

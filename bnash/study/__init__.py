@@ -1,5 +1,4 @@
-"""A within-subject user study over agents, as a config: ``bnash study tokens|export|analyze``
-(``bnash study run``, the web server, is built on these modules).
+"""A within-subject user study over agents, as a config: ``bnash study run|tokens|export|analyze``.
 
 Reading order, one job per module:
 
@@ -11,6 +10,10 @@ Reading order, one job per module:
   hashes are kept server-side);
 - :mod:`~bnash.study.store`: sessions and answers in a crash-safe append-only log, replayed on
   start; the field names a study game carries in the play split's metadata;
+- :mod:`~bnash.study.server`: the web server around the games (``bnash play``'s
+  :class:`~bnash.play.host.GameHost`): token links, session cookies, the pages, the researcher's
+  progress page; :mod:`~bnash.study.run` checks its settings and serves it (``bnash study run``);
+  :mod:`~bnash.study.client` is a participant in Python, for tests and benchmarks;
 - :mod:`~bnash.study.export`: one CSV per table and a data dictionary;
 - :mod:`~bnash.study.analyze`: per-condition returns and questionnaire scores, paired tests, order
   effects, figures, MLflow.

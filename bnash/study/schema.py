@@ -277,7 +277,7 @@ def resolve_text(path: str) -> Path:
 
 @dataclass
 class StudyCommandConfig:
-    """``bnash study tokens|export|analyze`` (and ``run``): one study and where its files go.
+    """``bnash study run|tokens|export|analyze``: one study, where its files go, and its server.
 
     Files of a study, under ``study_dir`` (see :mod:`bnash.study.tokens` and :mod:`bnash.study.store`):
     ``tokens.json`` and ``researcher_secret.sha256`` (hashes only), ``study_log.jsonl`` (sessions and
@@ -295,7 +295,15 @@ class StudyCommandConfig:
     export_dir: str = "export"  # export: the CSVs and the data dictionary (relative: under study_dir)
     analysis_dir: str = "analysis"  # analyze: json, md and png (relative: under study_dir)
     tracking: TrackingConfig = field(default_factory=lambda: TrackingConfig(experiment="bnash-study"))
-    # bnash study run adds its server settings (host, port, ...) here.
+    # run: the study's server (bnash.study.run checks these before it serves)
+    host: str = "127.0.0.1"  # run: this machine only; any other address needs the tokens and the researcher's secret
+    port: int = 8766  # run: 0 for any free port (the URL is printed)
+    max_games: int = 8  # run: concurrent games (one per participant's tab)
+    agent_processes: int = 2  # run: worker processes the agents plan in, besides the server and its recorder
+    tile_px: int = 64  # run: side of a grid cell in the game's frames
+    seed: int | None = None  # run: seeds every game's agent randomness; None: fresh entropy
+    drop_after_s: float = 900.0  # run: a session without a tab or an event this long is marked dropped
+    secure_cookie: bool = False  # run: true when participants reach the server over https (TLS in front of it)
 
     def __post_init__(self) -> None:
         if self.n < 1:
