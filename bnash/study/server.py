@@ -66,7 +66,7 @@ from bnash.play.host import ACTIONS_BY_NAME, HEARTBEAT_S, GameHost, MessageRate,
 from bnash.play.recording import STUDY_META_KEY, FinalizedGame
 from bnash.play.server import STATIC_DIR as PLAY_STATIC_DIR
 from bnash.play.server import layout_view
-from bnash.study.design import PageKind, Round
+from bnash.study.design import Page, PageKind, Round
 from bnash.study.export import game_rows
 from bnash.study.schema import QuestionConfig, QuestionKind, StudyConfig
 from bnash.study.store import GameLimitError, Session, StudyStore, StudyStoreError, game_study_fields
@@ -344,13 +344,17 @@ class StudyServer:
             raise _json_error(web.HTTPConflict, "this page is no longer the current one; the page reloads",
                               step=session.step)
 
-    async def _advance(self, request: web.Request) -> web.Response:
+    async def _page_request(self, request: web.Request) -> tuple[Session, dict[str, Any], Page]:
+        """A page turn's or an answer's session, body and current page, after the rate and the step."""
         session = self._session(request)
         if not self._allow(session.token_hash):
             raise _json_error(web.HTTPTooManyRequests, "too many requests; wait a moment")
         body = await self._json_body(request)
         self._at_step(session, body)
-        page = self.store.page(session)
+        return session, body, self.store.page(session)
+
+    async def _advance(self, request: web.Request) -> web.Response:
+        session, _, page = await self._page_request(request)
         if page.kind == PageKind.game:
             raise _json_error(web.HTTPConflict, "a game's page moves on when its game is finished", step=session.step)
         if page.kind == PageKind.end:
@@ -367,12 +371,7 @@ class StudyServer:
         return web.json_response(self.page_view(session))
 
     async def _answer(self, request: web.Request) -> web.Response:
-        session = self._session(request)
-        if not self._allow(session.token_hash):
-            raise _json_error(web.HTTPTooManyRequests, "too many requests; wait a moment")
-        body = await self._json_body(request)
-        self._at_step(session, body)
-        page = self.store.page(session)
+        session, body, page = await self._page_request(request)
         if page.kind != PageKind.questions or page.round is None:
             raise _json_error(web.HTTPConflict, "this page asks no questions", step=session.step)
         question, value = body.get("question"), body.get("value")

@@ -6,11 +6,10 @@ from __future__ import annotations
 
 import asyncio
 import json
-import tempfile
 import time
 import urllib.request
 from collections.abc import Callable, Iterator
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,6 +18,7 @@ import aiohttp
 import numpy as np
 import pandas as pd
 import pytest
+from browsers import NOT_INSTALLED, chromium_in_background
 
 from bnash.cli import main
 from bnash.data.replay import replay
@@ -28,11 +28,6 @@ from bnash.play.client import RemoteGame, play_remote, server_process
 from bnash.play.quirky_cook import QuirkyCook
 from bnash.play.recording import CSV_NAME, journal_dir
 
-CHROMIUM, CHROMEDRIVER = Path("/usr/bin/chromium"), Path("/usr/bin/chromedriver")
-# Debian's Chromium as root, headless, with nothing that reaches out of this machine.
-CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                  "--window-size=1100,720")
 TICK_MS, HORIZON = 60, 80  # a short game at a fast tick: under 5 s
 STARTUP_S = 180  # the machine's two cores are shared with training jobs: imports can be slow
 
@@ -64,28 +59,10 @@ def _wait(check: Callable[[], Any], timeout_s: float, what: str) -> Any:
     raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
 
 
-def _launch_chromium() -> Any:
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
-    options = webdriver.ChromeOptions()
-    options.binary_location = str(CHROMIUM)
-    for flag in (*CHROMIUM_FLAGS, f"--user-data-dir={tempfile.mkdtemp(prefix='bnash-chromium-')}"):
-        options.add_argument(flag)
-    return webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=options)
-
-
 @pytest.fixture(scope="module")
 def chromium() -> Iterator[Future[Any] | None]:
     """Chromium, launched in a thread while the server starts (both take seconds on a busy machine)."""
-    if not (CHROMIUM.exists() and CHROMEDRIVER.exists()):
-        yield None
-        return
-    with ThreadPoolExecutor(1) as pool:
-        launched = pool.submit(_launch_chromium)
-        yield launched
-        if launched.exception() is None:
-            launched.result().quit()
+    yield from chromium_in_background()
 
 
 @pytest.fixture(scope="module")
@@ -99,7 +76,7 @@ def server(tmp_path_factory: pytest.TempPathFactory, chromium: Future[Any] | Non
 @pytest.fixture(scope="module")
 def browser(chromium: Future[Any] | None) -> Any:
     if chromium is None:
-        pytest.skip("Debian's chromium and chromium-driver are not installed (.ci/run installs them)")
+        pytest.skip(NOT_INSTALLED)
     return chromium.result(timeout=STARTUP_S)
 
 

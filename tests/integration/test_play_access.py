@@ -8,8 +8,6 @@ import asyncio
 import json
 import secrets
 import time
-import urllib.error
-import urllib.request
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,6 +15,7 @@ from pathlib import Path
 import aiohttp
 import numpy as np
 import pytest
+from browsers import get_no_redirect
 
 from bnash.cli import main
 from bnash.play.access import COOKIE, SECRET_ENV
@@ -35,17 +34,7 @@ class Served:
 
     def get(self, path: str, headers: dict[str, str] | None = None) -> tuple[int, dict[str, str], bytes]:
         """The status, headers and body of GET ``path``, without following a redirect."""
-
-        class NoRedirect(urllib.request.HTTPRedirectHandler):
-            def redirect_request(self, *args: object, **kwargs: object) -> None:
-                return None
-
-        request = urllib.request.Request(self.url + path.lstrip("/"), headers=headers or {})
-        try:
-            with urllib.request.build_opener(NoRedirect).open(request, timeout=10) as r:
-                return r.status, dict(r.headers), r.read()
-        except urllib.error.HTTPError as err:
-            return err.code, dict(err.headers), err.read()
+        return get_no_redirect(self.url + path.lstrip("/"), headers)
 
     @property
     def bearer(self) -> dict[str, str]:

@@ -17,13 +17,10 @@ import csv
 import json
 import os
 import signal
-import tempfile
 import time
-import urllib.error
-import urllib.request
 from collections import Counter
 from collections.abc import Callable, Iterator
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +29,7 @@ from typing import Any
 import aiohttp
 import numpy as np
 import pytest
+from browsers import NOT_INSTALLED, chromium_in_background, get_no_redirect
 from yarl import URL
 
 from bnash.cli import main
@@ -42,7 +40,6 @@ from bnash.study.client import StudyClient, study_server_process
 from bnash.study.design import williams_square
 from bnash.study.store import STUDY_META_KEY, read_store
 from bnash.study.tokens import token_hash
-from tests.integration.test_play import CHROMEDRIVER, CHROMIUM, CHROMIUM_FLAGS
 
 pytestmark = pytest.mark.slow
 
@@ -112,17 +109,7 @@ class Run:
     def get(self, path: str, headers: dict[str, str] | None = None,
             method: str = "GET", body: bytes | None = None) -> tuple[int, dict[str, str], bytes]:
         """The status, headers and body of ``path``, without following a redirect."""
-
-        class NoRedirect(urllib.request.HTTPRedirectHandler):
-            def redirect_request(self, *args: object, **kwargs: object) -> None:
-                return None
-
-        request = urllib.request.Request(self.url + path.lstrip("/"), headers=headers or {}, method=method, data=body)
-        try:
-            with urllib.request.build_opener(NoRedirect).open(request, timeout=10) as r:
-                return r.status, dict(r.headers), r.read()
-        except urllib.error.HTTPError as err:
-            return err.code, dict(err.headers), err.read()
+        return get_no_redirect(self.url + path.lstrip("/"), headers, method, body)
 
     @property
     def bearer(self) -> dict[str, str]:
@@ -151,29 +138,11 @@ def _wait(check: Callable[[], Any], timeout_s: float, what: str) -> Any:
     raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
 
 
-def _launch_chromium() -> Any:
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
-    options = webdriver.ChromeOptions()
-    options.binary_location = str(CHROMIUM)
-    options.enable_bidi = True  # user contexts: a cookie jar per participant in one browser
-    for flag in (*CHROMIUM_FLAGS, *BROWSER_FLAGS, f"--user-data-dir={tempfile.mkdtemp(prefix='bnash-chromium-')}"):
-        options.add_argument(flag)
-    return webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=options)
-
-
 @pytest.fixture(scope="module")
 def chromium() -> Iterator[Future[Any] | None]:
-    """Chromium, launched in a thread while the server starts."""
-    if not (CHROMIUM.exists() and CHROMEDRIVER.exists()):
-        yield None
-        return
-    with ThreadPoolExecutor(1) as pool:
-        launched = pool.submit(_launch_chromium)
-        yield launched
-        if launched.exception() is None:
-            launched.result().quit()
+    """Chromium, launched in a thread while the server starts; user contexts (BiDi) give each
+    participant a cookie jar of its own in one browser."""
+    yield from chromium_in_background(BROWSER_FLAGS, bidi=True)
 
 
 @pytest.fixture(scope="module")
@@ -194,7 +163,7 @@ def run(tmp_path_factory: pytest.TempPathFactory, chromium: Future[Any] | None) 
 @pytest.fixture(scope="module")
 def browser(chromium: Future[Any] | None) -> Any:
     if chromium is None:
-        pytest.skip("Debian's chromium and chromium-driver are not installed (.ci/run installs them)")
+        pytest.skip(NOT_INSTALLED)
     return chromium.result(timeout=STARTUP_S)
 
 
