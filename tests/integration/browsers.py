@@ -1,12 +1,13 @@
 """What the web tests share: Debian's headless Chromium, launched in a thread while a server starts,
-and a GET that does not follow redirects (to see a 303 and its cookie)."""
+a GET that does not follow redirects (to see a 303 and its cookie), and a bounded wait."""
 
 from __future__ import annotations
 
 import tempfile
+import time
 import urllib.error
 import urllib.request
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -58,3 +59,14 @@ def get_no_redirect(url: str, headers: dict[str, str] | None = None, method: str
             return r.status, dict(r.headers), r.read()
     except urllib.error.HTTPError as err:
         return err.code, dict(err.headers), err.read()
+
+
+def wait_until(check: Callable[[], Any], timeout_s: float, what: str, poll_s: float = 0.05) -> Any:
+    """``check()``'s first truthy value, polled every ``poll_s``; AssertionError naming ``what`` after ``timeout_s``."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        value = check()
+        if value:
+            return value
+        time.sleep(poll_s)
+    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")

@@ -6,9 +6,8 @@ from __future__ import annotations
 
 import asyncio
 import json
-import time
 import urllib.request
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from concurrent.futures import Future
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +17,7 @@ import aiohttp
 import numpy as np
 import pandas as pd
 import pytest
-from browsers import NOT_INSTALLED, chromium_in_background
+from browsers import NOT_INSTALLED, chromium_in_background, wait_until
 
 from bnash.cli import main
 from bnash.data.replay import replay
@@ -47,16 +46,6 @@ class Server:
     @property
     def ws_url(self) -> str:
         return self.url.replace("http://", "ws://") + "ws"
-
-
-def _wait(check: Callable[[], Any], timeout_s: float, what: str) -> Any:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        value = check()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
 
 
 @pytest.fixture(scope="module")
@@ -95,10 +84,10 @@ def test_the_page_plays_a_game_that_is_recorded_and_replays_exactly(
 
     browser.get(server.url)
     start = browser.find_element(By.ID, "start")
-    _wait(start.is_enabled, 30, "the page to say hello")
+    wait_until(start.is_enabled, 30, "the page to say hello")
     assert "you are blue (player 0)" in browser.find_element(By.ID, "setup").text
     start.click()
-    _wait(lambda: browser.execute_script("return window.bnash.playing"), 30, "the first tick on the page")
+    wait_until(lambda: browser.execute_script("return window.bnash.playing"), 30, "the first tick on the page")
     games = server.api("/api/games")
     assert len(games) == 1 and games[0]["players"][0]["orientation"] == NORTH  # both start facing north
 
@@ -106,13 +95,13 @@ def test_the_page_plays_a_game_that_is_recorded_and_replays_exactly(
         return server.api("/api/games")[0]["players"][0]
 
     ActionChains(browser).send_keys(Keys.ARROW_RIGHT).perform()
-    _wait(lambda: player()["orientation"] == EAST, 5, "the right arrow to turn the player east")
+    wait_until(lambda: player()["orientation"] == EAST, 5, "the right arrow to turn the player east")
     ActionChains(browser).send_keys(Keys.ARROW_UP).perform()
-    _wait(lambda: player()["orientation"] == NORTH, 5, "the up arrow to turn the player north")
+    wait_until(lambda: player()["orientation"] == NORTH, 5, "the up arrow to turn the player north")
     # Malformed messages from the page's own socket: logged and ignored, the game goes on.
     browser.execute_script("const ws = window.bnash.ws; ws.send('{not json'); ws.send('[1, 2]');"
                            " ws.send(JSON.stringify({type: 'action', action: 'jump'}));")
-    _wait(lambda: "Game over" in browser.find_element(By.ID, "message").text, 30, "the game to end")
+    wait_until(lambda: "Game over" in browser.find_element(By.ID, "message").text, 30, "the game to end")
     assert browser.find_elements(By.CSS_SELECTOR, "#belief .type")  # the belief bar, one row per type
     assert browser.find_element(By.ID, "equilibria").text.isdigit()
     shot = tmp_path / "page.png"
@@ -154,7 +143,7 @@ def test_two_games_at_once_and_a_client_that_leaves_keeps_its_trial(server: Serv
         games = load_play_games(server.data_dir, "cramped_room")
         return games[before:] if len(games) == before + 2 else None
 
-    games = _wait(recorded, 30, "both games to be recorded")
+    games = wait_until(recorded, 30, "both games to be recorded")
     by_participant = {g["participant"]: g for g in games}
     assert by_participant[6]["ended"] == "finished" and by_participant[6]["steps"] == HORIZON
     assert by_participant[7]["ended"] == "disconnected" and 5 <= by_participant[7]["steps"] < HORIZON

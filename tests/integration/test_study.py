@@ -29,7 +29,7 @@ from typing import Any
 import aiohttp
 import numpy as np
 import pytest
-from browsers import NOT_INSTALLED, chromium_in_background, get_no_redirect
+from browsers import NOT_INSTALLED, chromium_in_background, get_no_redirect, wait_until
 from yarl import URL
 
 from bnash.cli import main
@@ -104,7 +104,7 @@ class Run:
 
     def kill(self) -> None:
         os.kill(self.pid, signal.SIGKILL)
-        _wait(lambda: _gone(self.pid), 30, "the killed server to be gone")
+        wait_until(lambda: _gone(self.pid), 30, "the killed server to be gone")
 
     def get(self, path: str, headers: dict[str, str] | None = None,
             method: str = "GET", body: bytes | None = None) -> tuple[int, dict[str, str], bytes]:
@@ -126,16 +126,6 @@ def _gone(pid: int) -> bool:
         return Path(f"/proc/{pid}/stat").read_text().split(") ")[1].startswith("Z")  # reaped later by its Popen
     except (FileNotFoundError, IndexError):
         return True
-
-
-def _wait(check: Callable[[], Any], timeout_s: float, what: str) -> Any:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        value = check()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
 
 
 @pytest.fixture(scope="module")
@@ -329,7 +319,7 @@ def _bots(browser: Any, windows: list[str], script: str) -> list[Any]:
 def _start_bots(browser: Any, windows: list[str]) -> None:
     for i, w in enumerate(windows):
         browser.switch_to.window(w)
-        _wait(lambda: browser.execute_script("return !!(window.bnashStudy && window.bnashStudy.page)"), 30,
+        wait_until(lambda: browser.execute_script("return !!(window.bnashStudy && window.bnashStudy.page)"), 30,
               "the study page to load")
         browser.execute_script(BOT, i)
 
@@ -349,7 +339,7 @@ def test_six_participants_in_chromium_through_a_server_kill(run: Run, browser: A
         playing = any(s["live"] and 1 <= s["live"]["t"] < HORIZON - 10 for s in sessions)  # a step journalled
         return playing and sum((s["round"] or 0) >= 2 for s in sessions) >= 2
 
-    _wait(mid_study, DONE_S, "the participants to be mid-study")
+    wait_until(mid_study, DONE_S, "the participants to be mid-study")
     run.kill()
     acked = _bots(browser, windows, "return window.bnashStudy.acked")
     before = read_store(run.study_dir)
@@ -363,7 +353,7 @@ def test_six_participants_in_chromium_through_a_server_kill(run: Run, browser: A
     for w, token in zip(windows, tokens, strict=True):
         browser.switch_to.window(w)
         browser.get(f"{run.url}study")
-        _wait(lambda: browser.execute_script("return !!(window.bnashStudy && window.bnashStudy.page)"), 30,
+        wait_until(lambda: browser.execute_script("return !!(window.bnashStudy && window.bnashStudy.page)"), 30,
               "the study page to load")
         assert browser.execute_script("return window.bnashStudy.page.step") == before.sessions[token_hash(token)].step
     after = read_store(run.study_dir)
@@ -375,12 +365,12 @@ def test_six_participants_in_chromium_through_a_server_kill(run: Run, browser: A
 
     # A reload during a game: that game ends as disconnected and the round is played again.
     browser.switch_to.window(windows[0])
-    _wait(lambda: browser.execute_script("return window.bnash.playing || window.bnashBot.done"), DONE_S,
+    wait_until(lambda: browser.execute_script("return window.bnash.playing || window.bnashBot.done"), DONE_S,
           "participant 0 to play")
     if not browser.execute_script("return window.bnashBot.done"):
         step = browser.execute_script("return window.bnashStudy.page.step")
         browser.refresh()
-        _wait(lambda: browser.execute_script("return !!(window.bnashStudy && window.bnashStudy.page)"), 30, "the reload")
+        wait_until(lambda: browser.execute_script("return !!(window.bnashStudy && window.bnashStudy.page)"), 30, "the reload")
         assert browser.execute_script("return window.bnashStudy.page.step") == step
         browser.execute_script(BOT, 0)
 
@@ -388,13 +378,13 @@ def test_six_participants_in_chromium_through_a_server_kill(run: Run, browser: A
         done = _bots(browser, windows, "return window.bnashBot.done ? window.bnashBot.code : null")
         return done if all(done) else None
 
-    assert _wait(codes, DONE_S, "every participant's completion code") == [CODE] * PARTICIPANTS
+    assert wait_until(codes, DONE_S, "every participant's completion code") == [CODE] * PARTICIPANTS
     # The researcher's page draws every session.
     page = _window(browser)
     browser.switch_to.window(page)
     browser.get(f"{run.url}researcher?key={run.secret}")
     assert browser.current_url == f"{run.url}researcher"
-    rows = _wait(lambda: browser.execute_script("return document.querySelectorAll('#rows tr').length"), 15, "the table")
+    rows = wait_until(lambda: browser.execute_script("return document.querySelectorAll('#rows tr').length"), 15, "the table")
     assert rows == len(read_store(run.study_dir).sessions)
 
 
