@@ -4,7 +4,8 @@ partners (k = 4, H = 10), and the tick jitter.
 One real server (``bnash play`` in its own process: the event loop, two agent workers and the
 recorder), and for each level of concurrency that many Python clients at once, each a scripted
 cook (:class:`bnash.play.quirky_cook.QuirkyCook`) pressing keys through its own websocket, for one
-game of ``--steps`` ticks. Per level:
+game of ``--steps`` ticks. Per level (the figures of :mod:`bnash.play.load`, which
+``benchmarks/study_load.py`` measures too):
 
 - **tick lateness**: how long after its scheduled time each tick's state went out (the server
   sends it with every state); the jitter figure. Target: under 20 ms.
@@ -28,7 +29,6 @@ import asyncio
 import json
 import os
 import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
@@ -36,32 +36,10 @@ import aiohttp
 import numpy as np
 
 from bnash.play.client import RemoteGame, play_remote, server_process
-from bnash.play.latency import percentile_summary
+from bnash.play.load import JITTER_TARGET_MS, CpuMeter, tick_figures
 from bnash.play.quirky_cook import QuirkyCook
-from bnash.runtime import procfs
 
 RESULTS = Path(__file__).resolve().parent / "results"
-JITTER_TARGET_MS = 20.0
-CLK_TCK = os.sysconf("SC_CLK_TCK")
-
-
-def tree_cpu_s(root: int) -> float:
-    """CPU seconds (user + system) of ``root`` and every live process below it."""
-    parents = {pid: (int(f[procfs.PPID]), (int(f[procfs.UTIME]) + int(f[procfs.STIME])) / CLK_TCK)
-               for pid, f in procfs.live_processes().items()}
-    total, todo, seen = 0.0, [root], set()
-    while todo:
-        pid = todo.pop()
-        if pid in seen or pid not in parents:
-            continue
-        seen.add(pid)
-        total += parents[pid][1]
-        todo.extend(p for p, (ppid, _) in parents.items() if ppid == pid)
-    return total
-
-
-def percentiles(values: list[float] | np.ndarray) -> dict[str, float]:
-    return percentile_summary(values, digits=2)
 
 
 def format_row(r: dict[str, Any]) -> str:
@@ -108,27 +86,13 @@ def main() -> None:
     with server_process(overrides, work / "server.log", nice=args.nice) as (url, pid):
         ws_url = url.replace("http://", "ws://") + "ws"
         for level in args.levels:
-            cpu0, wall0, load0 = tree_cpu_s(pid), time.monotonic(), os.getloadavg()[0]
+            meter = CpuMeter(pid)
             games = asyncio.run(run_level(ws_url, level, seed=level))
-            cores = (tree_cpu_s(pid) - cpu0) / (time.monotonic() - wall0)
-            load = (load0 + os.getloadavg()[0]) / 2
-            late = [x for g in games for x in g.lateness_ms[1:]]  # the first state goes out before the timer starts
-            waited = [x for g in games for x in g.agent_late[1:]]
-            jitter = np.concatenate([g.interval_jitter_ms(args.tick_ms) for g in games])
-            agent = [x for g in games for x in g.agent_ms[1:]]  # the first plan also loads the models
-            agent_cpu = [x for g in games for x in g.agent_cpu_ms[1:]]
-            finished = sum(1 for g in games if g.end is not None and g.end["ended"] == "finished")
-            if not late:
+            row = tick_figures(games, args.tick_ms) | meter.figures()
+            if not row["ticks"]:
                 raise SystemExit(f"no game of level {level} ticked: see {work / 'server.log'}")
-            lat = percentiles(late)
-            row = {
-                "games": level, "finished": finished, "ticks": len(late), "lateness_ms": lat,
-                "share_late_over_20ms": round(float(np.mean(np.asarray(late) > JITTER_TARGET_MS)), 4),
-                "share_waited_for_agent": round(float(np.mean(waited)), 4),
-                "client_interval_jitter_ms": percentiles(jitter), "agent_ms": percentiles(agent),
-                "agent_cpu_ms": percentiles(agent_cpu), "server_cores_used": round(cores, 3), "load_average": round(load, 2),
-            }
-            row["sustained"] = bool(finished == level and lat["p95"] < JITTER_TARGET_MS and lat["max"] < args.tick_ms)
+            lat = row["lateness_ms"]
+            row["sustained"] = bool(row["finished"] == level and lat["p95"] < JITTER_TARGET_MS and lat["max"] < args.tick_ms)
             rows.append(row)
             print(format_row(row), flush=True)
     sustained = [r["games"] for r in rows if r["sustained"]]

@@ -1,5 +1,5 @@
-"""Reading Linux's ``/proc``: one process's ``stat`` fields, the table of every live process, and the
-boot id.
+"""Reading Linux's ``/proc``: one process's ``stat`` fields, the table of every live process, the CPU
+time of a process tree, and the boot id.
 
 Standard library only: the Ray watchdog (:mod:`bnash.runtime.ray_watchdog`) runs it in a bare
 ``python -m`` process, and the benchmarks measure process trees with it.
@@ -80,3 +80,11 @@ def descendants(roots: set[int], parents: Mapping[int, int]) -> set[int]:
 def with_descendants(roots: set[int]) -> set[int]:
     """``roots`` and every live process below them."""
     return set(roots) | descendants(roots, {pid: int(f[PPID]) for pid, f in live_processes().items()})
+
+
+def tree_cpu_s(root: int) -> float:
+    """CPU seconds (user + system) of ``root`` and every live process below it (0.0 if it is gone)."""
+    table = live_processes()
+    tree = {root} | descendants({root}, {pid: int(f[PPID]) for pid, f in table.items()})
+    ticks = sum(int(table[pid][UTIME]) + int(table[pid][STIME]) for pid in tree if pid in table)
+    return ticks / os.sysconf("SC_CLK_TCK")

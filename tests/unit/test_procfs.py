@@ -26,3 +26,21 @@ def test_a_grandchild_is_found_below_its_root_with_its_command_line() -> None:
         child.kill()
         child.wait()
     assert procfs.cmdline(child.pid) == ""  # gone: nothing to read
+
+
+def test_a_process_trees_cpu_time_counts_its_children() -> None:
+    # A child that spins for about 0.3 s of CPU: the tree's CPU time grows by about that much.
+    before = procfs.tree_cpu_s(os.getpid())
+    child = subprocess.Popen([sys.executable, "-c", "import time\nend = time.process_time() + 0.3\n"
+                              "while time.process_time() < end: pass\ntime.sleep(30)"])
+    try:
+        for _ in range(200):
+            if procfs.tree_cpu_s(child.pid) >= 0.3:
+                break
+            subprocess.run(["sleep", "0.05"])
+        assert procfs.tree_cpu_s(child.pid) >= 0.3
+        assert procfs.tree_cpu_s(os.getpid()) - before >= 0.3
+    finally:
+        child.kill()
+        child.wait()
+    assert procfs.tree_cpu_s(child.pid) == 0.0  # gone
