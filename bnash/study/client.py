@@ -2,23 +2,31 @@
 order, with a policy pressing the keys in the games (``bnash play``'s :func:`~bnash.play.client.play_remote`).
 
 Benchmarks and tests go through the whole study path with it: the token link (whose cookie the
-client keeps), the pages, the answers and the games. :func:`study_server_process` runs the real
-command in a process of its own.
+client keeps), the pages, the answers and the games. :func:`make_study` writes a study's config in a
+folder of its own and its links (what ``bnash study tokens`` writes); :func:`study_server_process`
+runs the real command in a process of its own; :func:`walk_participants` takes many participants
+through it at once; :func:`researcher_progress` reads the researcher's progress JSON.
 """
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
-from collections.abc import Callable, Iterator
+import csv
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import aiohttp
 import numpy as np
+from omegaconf import OmegaConf
 
+from bnash.config import TrackingConfig
 from bnash.play.client import RemoteGame, play_remote, server_process
 from bnash.policies.base import Policy
+from bnash.study.schema import StudyCommandConfig, StudyConfig
+from bnash.study.tokens import LINKS_FILE, SECRET_FILE, private_dir, tokens_command
 
 #: Answers a scripted participant gives: (the question as the page has it, the round) -> a value.
 Answerer = Callable[[dict[str, Any], dict[str, Any]], int | str]
@@ -108,8 +116,102 @@ class StudyClient:
 
 @contextlib.contextmanager
 def study_server_process(overrides: list[str], log_path: Path, startup_s: float = 180.0,
-                         env: dict[str, str] | None = None) -> Iterator[tuple[str, int]]:
+                         env: dict[str, str] | None = None, nice: int = 0) -> Iterator[tuple[str, int]]:
     """Run ``bnash study run port=0 <overrides>`` in its own process (see
-    :func:`bnash.play.client.server_process`); yield its URL and pid once it serves."""
-    with server_process(overrides, log_path, startup_s, env=env, command=("study", "run")) as served:
+    :func:`bnash.play.client.server_process`, whose ``nice`` puts it ahead of the machine's other
+    jobs); yield its URL and pid once it serves."""
+    with server_process(overrides, log_path, startup_s, nice=nice, env=env, command=("study", "run")) as served:
         yield served
+
+
+@dataclass(frozen=True)
+class LocalStudy:
+    """A study in a folder of its own: its config as ``root/conf/study/<name>.yaml``, its files in
+    ``root/study`` (tokens, the session log, the analysis), its games in the play split of ``root/data``.
+
+    Attributes:
+        command: the ``bnash study`` commands' config of it (the study typed and checked).
+        tokens: the participants' raw tokens, in the order of their links.
+        secret: the researcher's secret (the progress page and JSON).
+    """
+
+    root: Path
+    command: StudyCommandConfig
+    tokens: list[str]
+    secret: str
+
+    @property
+    def study(self) -> StudyConfig:
+        return self.command.study
+
+    @property
+    def overrides(self) -> list[str]:
+        """The ``bnash study`` command-line overrides that name this study and its folders."""
+        return [f"hydra.searchpath=[file://{self.root / 'conf'}]", f"study={self.study.name}",
+                f"study_dir={self.command.study_dir}", f"data_dir={self.command.data_dir}"]
+
+
+def make_study(root: Path, study_yaml: str, participants: int) -> LocalStudy:
+    """Write ``study_yaml`` (a ``conf/study/<name>.yaml``) under ``root``, type and check it as the
+    commands do, and write ``participants`` links and the researcher's secret (``bnash study tokens``).
+    Its analysis logs to MLflow under ``root/mlruns``.
+
+    Raises:
+        ValueError: the study's one-line refusal (an unknown agent or layout, a question without a scale, ...).
+    """
+    raw = OmegaConf.create(study_yaml)
+    study = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(StudyConfig), raw))
+    assert isinstance(study, StudyConfig)
+    (root / "conf" / "study").mkdir(parents=True, exist_ok=True)
+    (root / "conf" / "study" / f"{study.name}.yaml").write_text(study_yaml)
+    command = StudyCommandConfig(study=study, study_dir=str(root / "study"), data_dir=str(root / "data"),
+                                 n=participants, tracking=TrackingConfig(experiment="bnash-study", root=str(root / "mlruns")))
+    tokens_command(command, log=lambda line: None)
+    with (private_dir(command.study_dir) / LINKS_FILE).open(newline="", encoding="utf-8") as f:
+        tokens = [row["link"].split("token=", 1)[1] for row in csv.DictReader(f)]
+    secret = (private_dir(command.study_dir) / SECRET_FILE).read_text().strip()
+    return LocalStudy(root, command, tokens, secret)
+
+
+async def walk_participants(base_url: str, tokens: Sequence[str], players: Sequence[Policy],
+                            rngs: Sequence[np.random.Generator], concurrency: int | None = None,
+                            answer: Answerer = first_point, on_walk: Callable[[int, Walk], None] | None = None,
+                            ) -> list[Walk]:
+    """Participant ``i`` opens link ``tokens[i]`` and walks the study with ``players[i]`` pressing the
+    keys, each with a client of their own; their walks, in the same order.
+
+    The links are opened one after another in the order given, so on a study without sessions yet
+    link i starts participant i's session (and their row of the Latin square follows); then up to
+    ``concurrency`` (None: all) walk at once. ``on_walk(i, walk)`` is called as each finishes.
+
+    Raises:
+        RuntimeError: a link refused, or a page, answer or game the server refused (naming the participant).
+    """
+    limit = asyncio.Semaphore(concurrency or len(tokens))
+    async with contextlib.AsyncExitStack() as stack:
+        clients = [await stack.enter_async_context(StudyClient(base_url)) for _ in tokens]
+        for i, (client, token) in enumerate(zip(clients, tokens, strict=True)):
+            if (status := await client.open_link(token)) != 200:
+                raise RuntimeError(f"participant {i}'s link was refused ({status})")
+
+        async def walk(i: int) -> Walk:
+            async with limit:
+                try:
+                    done = await clients[i].walk(players[i], rngs[i], answer)
+                except RuntimeError as err:
+                    raise RuntimeError(f"participant {i}: {err}") from err
+            if on_walk is not None:
+                on_walk(i, done)
+            return done
+
+        return list(await asyncio.gather(*(walk(i) for i in range(len(tokens)))))
+
+
+async def researcher_progress(base_url: str, secret: str) -> dict[str, Any]:
+    """The researcher's progress JSON (every session, and the server's counters under ``stats``)."""
+    url, headers = base_url.rstrip("/") + "/api/researcher/progress", {"Authorization": f"Bearer {secret}"}
+    async with aiohttp.ClientSession() as http, http.get(url, headers=headers) as r:
+        if r.status != 200:
+            raise RuntimeError(f"/api/researcher/progress answered {r.status}")
+        data: dict[str, Any] = await r.json()
+        return data
