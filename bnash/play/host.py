@@ -167,6 +167,44 @@ class GameHost:
         task.add_done_callback(self._tasks.discard)
         return task
 
+    async def tab(self, ws: web.WebSocketResponse, who: str, allow: Callable[[], bool],
+                  start: Callable[[dict[str, Any]], Awaitable[tuple[LiveGame, asyncio.Task[None]] | None]]) -> int:
+        """One tab's messages until it closes: ``start`` begins a game when none is under way (the
+        game and its :meth:`play` task, or None), ``action`` presses a key in the game under way,
+        anything else is logged (naming ``who``) and ignored; a message ``allow()`` refuses is
+        dropped. The game under way ends, and is kept, when the tab goes. Returns how many messages
+        were ignored as malformed."""
+        game: LiveGame | None = None
+        task: asyncio.Task[None] | None = None
+        ignored = 0
+        try:
+            async for msg in ws:
+                if msg.type == WSMsgType.ERROR:
+                    break  # the connection failed: as good as closed
+                if not allow():
+                    continue
+                message = parse_message(msg, who)
+                kind = None if message is None else message.get("type")
+                playing = task is not None and not task.done()
+                if message is not None and kind == "start":
+                    if not playing:  # a start during a game changes nothing
+                        game, task = await start(message) or (None, None)
+                elif message is not None and kind == "action" and message.get("action") in ACTIONS_BY_NAME:
+                    if playing and game is not None:
+                        game.press(ACTIONS_BY_NAME[message["action"]])
+                else:
+                    if message is not None:
+                        log.warning("ignored a malformed message from %s: %.200s", who, json.dumps(message))
+                    ignored += 1
+                    self.stats.ignored_messages += 1
+                    if game is not None:
+                        game.ignored_messages += 1
+        finally:
+            if game is not None and task is not None and not task.done():
+                self.stop(game.uid)  # the tab is gone: its game ends, and is kept
+                await task
+        return ignored
+
     def stop(self, uid: str) -> None:
         """End a live game before its last step (its trial is kept); nothing if it is not live."""
         stop = self._stops.get(uid)

@@ -22,20 +22,19 @@ is in :mod:`bnash.play.host`.
 from __future__ import annotations
 
 import asyncio
-import json
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
-from aiohttp import WSMsgType, web
+from aiohttp import web
 
 from bnash.env import constants as C
 from bnash.env.layouts import Layout
 from bnash.play.access import SharedSecret
 from bnash.play.game import SEAT_COLOURS, LiveGame
-from bnash.play.host import ACTIONS_BY_NAME, HEARTBEAT_S, GameHost, MessageRate, ServerStats, parse_message
+from bnash.play.host import HEARTBEAT_S, GameHost, MessageRate, ServerStats
 from bnash.play.recording import FinalizedGame
 from bnash.play.workers import AgentBuild
 
@@ -124,38 +123,19 @@ class PlayServer:
         await ws.prepare(request)
         peer = request.remote
         await ws.send_json(self.hello())
-        game: LiveGame | None = None
-        task: asyncio.Task[None] | None = None
-        ignored = 0
         rate = MessageRate(self.settings.messages_per_second)
-        try:
-            async for msg in ws:
-                if msg.type == WSMsgType.ERROR:
-                    break  # the connection failed: as good as closed
-                if not rate.allow(asyncio.get_running_loop().time()):
-                    self.stats.rate_limited += 1
-                    continue
-                message = parse_message(msg, peer)
-                kind = None if message is None else message.get("type")
-                playing = task is not None and not task.done()
-                if message is not None and kind == "start":
-                    if not playing:  # a start during a game changes nothing
-                        game = await self._new_game(ws, message)
-                        task = None if game is None else self.host.play(game, ws, PLAY_BUILD, self._end_fields)
-                elif message is not None and kind == "action" and message.get("action") in ACTIONS_BY_NAME:
-                    if playing and game is not None:
-                        game.press(ACTIONS_BY_NAME[message["action"]])
-                else:
-                    if message is not None:
-                        log.warning("ignored a malformed message from %s: %.200s", peer, json.dumps(message))
-                    ignored += 1
-                    self.stats.ignored_messages += 1
-                    if game is not None:
-                        game.ignored_messages += 1
-        finally:
-            if game is not None and task is not None and not task.done():
-                self.host.stop(game.uid)  # the tab is gone: end its game, keep its trial
-                await task
+
+        def allow() -> bool:
+            if rate.allow(asyncio.get_running_loop().time()):
+                return True
+            self.stats.rate_limited += 1
+            return False
+
+        async def start(message: dict[str, Any]) -> tuple[LiveGame, asyncio.Task[None]] | None:
+            game = await self._new_game(ws, message)
+            return None if game is None else (game, self.host.play(game, ws, PLAY_BUILD, self._end_fields))
+
+        ignored = await self.host.tab(ws, str(peer), allow, start)
         log.info("connection from %s closed (%d malformed messages ignored)", peer, ignored)
         return ws
 

@@ -54,7 +54,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
-from aiohttp import WSMsgType, web
+from aiohttp import web
 
 from bnash.env import constants as C
 from bnash.env.layouts import Layout
@@ -62,7 +62,7 @@ from bnash.files import write_text_whole
 from bnash.play.access import Handler, KeyGate
 from bnash.play.command import PlayAgent
 from bnash.play.game import SEAT_COLOURS, LiveGame
-from bnash.play.host import ACTIONS_BY_NAME, HEARTBEAT_S, GameHost, MessageRate, parse_message
+from bnash.play.host import HEARTBEAT_S, GameHost, MessageRate
 from bnash.play.recording import STUDY_META_KEY, FinalizedGame
 from bnash.play.server import STATIC_DIR as PLAY_STATIC_DIR
 from bnash.play.server import layout_view
@@ -400,38 +400,16 @@ class StudyServer:
                                         "message": "This session is now open in another window; continue there."})
                 await before.close()
         await ws.send_json(self._hello(session))
-        game: LiveGame | None = None
-        task: asyncio.Task[None] | None = None
-        ignored = 0
+
+        async def start(message: dict[str, Any]) -> tuple[LiveGame, asyncio.Task[None]] | None:
+            game = await self._new_game(token_hash_, ws)
+            if game is None:
+                return None
+            return game, self.host.play(game, ws, self._games[game.uid][2], self._game_ended)
+
         try:
-            async for msg in ws:
-                if msg.type == WSMsgType.ERROR:
-                    break
-                if not self._allow(token_hash_):
-                    continue
-                message = parse_message(msg, peer)
-                kind = None if message is None else message.get("type")
-                playing = task is not None and not task.done()
-                if message is not None and kind == "start":
-                    if not playing:
-                        game = await self._new_game(token_hash_, ws)
-                        task = None if game is None else self.host.play(game, ws, self._games[game.uid][2],
-                                                                        self._game_ended)
-                elif message is not None and kind == "action" and message.get("action") in ACTIONS_BY_NAME:
-                    if playing and game is not None:
-                        game.press(ACTIONS_BY_NAME[message["action"]])
-                else:
-                    if message is not None:
-                        log.warning("ignored a malformed message from participant %d: %.200s", session.participant,
-                                    json.dumps(message))
-                    ignored += 1
-                    self.host.stats.ignored_messages += 1
-                    if game is not None:
-                        game.ignored_messages += 1
+            ignored = await self.host.tab(ws, peer, lambda: self._allow(token_hash_), start)
         finally:
-            if game is not None and task is not None and not task.done():
-                self.host.stop(game.uid)  # the tab is gone: its game ends, and is kept
-                await task
             if self._tabs.get(token_hash_) is ws:
                 del self._tabs[token_hash_]
         log.info("participant %d's connection closed (%d malformed messages ignored)", session.participant, ignored)
