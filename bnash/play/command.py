@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import asyncio
 import dataclasses
 import logging
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -15,6 +13,7 @@ import torch
 from bnash.config import PlayConfig, PlayerConfig
 from bnash.env.layouts import Layout, load_layout
 from bnash.play.access import check_exposure, secret_from_env
+from bnash.play.host import serve_until_stopped
 from bnash.play.server import PlayServer, PlaySettings
 from bnash.play.workers import AgentBuild
 from bnash.players import is_bayes_nash, player_label
@@ -90,7 +89,4 @@ def play_command(cfg: PlayConfig, settings: PlaySettings | None = None) -> None:
               f" steps, you are player {settings.human_seat}; partner {settings.agent_label}); trials go to the play split"
               f" of {settings.data_dir}.{KEY_HINT if settings.secret else ''} Ctrl-C stops.", flush=True)
 
-    try:
-        asyncio.run(server.serve(cfg.host, cfg.port, ready))
-    except OSError as err:  # the port is taken, or the host is not this machine's
-        sys.exit(f"bnash play: cannot serve on {cfg.host}:{cfg.port}: {err}")
+    serve_until_stopped("bnash play", server.serve, cfg.host, cfg.port, ready)

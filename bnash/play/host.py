@@ -28,8 +28,9 @@ import gc
 import json
 import logging
 import signal
+import sys
 from collections import deque
-from collections.abc import Awaitable, Callable, Mapping
+from collections.abc import Awaitable, Callable, Coroutine, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -356,3 +357,13 @@ class GameHost:
                 syncing.cancel()
         finally:
             self.close()
+
+
+def serve_until_stopped(command: str, serve: Callable[[str, int, Callable[[str], None]], Coroutine[Any, Any, None]], host: str,
+                        port: int, ready: Callable[[str], None]) -> None:
+    """Run ``serve(host, port, ready)`` until SIGINT or SIGTERM; a port that is taken, or a host that
+    is not this machine's, ends ``command`` in one line."""
+    try:
+        asyncio.run(serve(host, port, ready))
+    except OSError as err:
+        sys.exit(f"{command}: cannot serve on {host}:{port}: {err}")

@@ -10,9 +10,7 @@ were checked when its config became a :class:`~bnash.study.schema.StudyConfig` (
 
 from __future__ import annotations
 
-import asyncio
 import logging
-import sys
 from pathlib import Path
 from typing import Final
 
@@ -21,6 +19,7 @@ import torch
 from bnash.env.layouts import load_layout
 from bnash.play.access import is_loopback
 from bnash.play.command import MAX_PORT, play_agent
+from bnash.play.host import serve_until_stopped
 from bnash.study.design import participant_schedule, williams_square
 from bnash.study.schema import StudyCommandConfig
 from bnash.study.server import StudyServer, StudyServerSettings, build_key
@@ -92,7 +91,4 @@ def run_command(cfg: StudyCommandConfig, settings: StudyServerSettings | None = 
               f" per participant; {access}); {enrol}, each at {LINK_PATH}?token=...; {secret}. Sessions in"
               f" {settings.study_dir}, games in the play split of {settings.data_dir}. Ctrl-C stops.", flush=True)
 
-    try:
-        asyncio.run(server.serve(cfg.host, cfg.port, ready))
-    except OSError as err:  # the port is taken, or the host is not this machine's
-        sys.exit(f"{COMMAND}: cannot serve on {cfg.host}:{cfg.port}: {err}")
+    serve_until_stopped(COMMAND, server.serve, cfg.host, cfg.port, ready)

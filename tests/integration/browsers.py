@@ -3,6 +3,7 @@ a GET that does not follow redirects (to see a 303 and its cookie), and a bounde
 
 from __future__ import annotations
 
+import asyncio
 import tempfile
 import time
 import urllib.error
@@ -70,3 +71,18 @@ def wait_until(check: Callable[[], Any], timeout_s: float, what: str, poll_s: fl
             return value
         time.sleep(poll_s)
     raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+
+
+def handshake_status(ws_url: str, headers: dict[str, str] | None = None) -> int:
+    """The HTTP status a websocket handshake at ``ws_url`` gets: 101 when it opens."""
+    import aiohttp
+
+    async def handshake() -> int:
+        async with aiohttp.ClientSession() as session:
+            try:
+                async with session.ws_connect(ws_url, headers=headers):
+                    return 101
+            except aiohttp.WSServerHandshakeError as err:
+                return err.status
+
+    return asyncio.run(handshake())

@@ -15,7 +15,7 @@ from pathlib import Path
 import aiohttp
 import numpy as np
 import pytest
-from browsers import get_no_redirect
+from browsers import get_no_redirect, handshake_status
 
 from bnash.cli import main
 from bnash.play.access import COOKIE, SECRET_ENV
@@ -57,15 +57,7 @@ def test_without_the_secret_no_page_or_api_answers(served: Served) -> None:
         assert status == 401, path
         assert served.get(path, {"Authorization": "Bearer not-the-secret-at-all"})[0] == 401, path
 
-    async def handshake() -> int:
-        async with aiohttp.ClientSession() as session:
-            try:
-                async with session.ws_connect(served.url.replace("http://", "ws://") + "ws"):
-                    return 101
-            except aiohttp.WSServerHandshakeError as err:
-                return err.status
-
-    assert asyncio.run(handshake()) == 401
+    assert handshake_status(served.url.replace("http://", "ws://") + "ws") == 401
 
 
 def test_the_secret_opens_every_route_and_the_link_sets_a_cookie_without_the_key(served: Served) -> None:

@@ -29,7 +29,7 @@ from typing import Any
 import aiohttp
 import numpy as np
 import pytest
-from browsers import NOT_INSTALLED, chromium_in_background, get_no_redirect, wait_until
+from browsers import NOT_INSTALLED, chromium_in_background, get_no_redirect, handshake_status, wait_until
 from yarl import URL
 
 from bnash.cli import main
@@ -172,15 +172,7 @@ def test_beyond_loopback_no_page_or_api_answers_without_a_token_or_the_secret(ru
         assert run.get(path, {"Authorization": "Bearer not-the-secret-at-all"})[0] in (401, 403), path
     assert run.get("/api/study/advance", method="POST", body=b'{"step": 0}')[0] == 401
 
-    async def handshake() -> int:
-        async with aiohttp.ClientSession() as session:
-            try:
-                async with session.ws_connect(run.url.replace("http://", "ws://") + "study/ws"):
-                    return 101
-            except aiohttp.WSServerHandshakeError as err:
-                return err.status
-
-    assert asyncio.run(handshake()) == 401
+    assert handshake_status(run.url.replace("http://", "ws://") + "study/ws") == 401
     # The researcher's secret opens the researcher's routes; bnash play's API does not exist here.
     assert run.get("/api/researcher/progress", run.bearer)[0] == 200
     assert run.get("/api/games", run.bearer)[0] == 404 and run.get("/api/stats", run.bearer)[0] == 404
