@@ -52,6 +52,7 @@ from omegaconf import OmegaConf
 from bnash.bayes_nash.agent import BayesNashSettings
 from bnash.bayes_nash.type_set import TypeSpec
 from bnash.config import PlayerConfig, PlayerKind, RayConfig
+from bnash.evaluate.claims import paired_seed_difference
 from bnash.evaluate.harness import PairingResult, evaluate_pairing
 from bnash.evaluate.parallel import ray_unit_runner
 from bnash.players import Player
@@ -159,17 +160,9 @@ def best_single(rows: dict[str, dict[str, Any]]) -> str | None:
 
 def paired_difference(rows: dict[str, dict[str, Any]], agent: str, reference: str) -> dict[str, Any]:
     """``agent`` minus ``reference`` seed by seed: mean, SE, ratio of means, one-sided p of agent > reference."""
-    from scipy import stats
-
-    mine, base = rows[agent]["per_seed"], rows[reference]["per_seed"]
-    diff = np.array([mine[s] - base[s] for s in mine if s in base])
-    stderr = float(stats.sem(diff)) if len(diff) > 1 else float("nan")
-    if len(diff) > 1 and diff.std() > 0:
-        p = float(stats.ttest_1samp(diff, 0.0, alternative="greater").pvalue)
-    else:  # no spread: the sign decides
-        p = float(diff.mean() <= 0)
-    return {"agent": agent, "reference": reference, "diff": float(diff.mean()), "stderr": stderr,
-            "ratio": rows[agent]["mean"] / rows[reference]["mean"], "p": p}
+    paired = paired_seed_difference(rows[agent]["per_seed"], rows[reference]["per_seed"])
+    return {"agent": agent, "reference": reference, "diff": paired["diff"], "stderr": paired["stderr"],
+            "ratio": rows[agent]["mean"] / rows[reference]["mean"], "p": paired["p_greater"]}
 
 
 def best_new_type(rows: dict[str, dict[str, Any]]) -> str | None:

@@ -16,12 +16,9 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any
-
-import numpy as np
-from scipy import stats
 
 from bnash import tracking
+from bnash.evaluate.claims import paired_seed_difference
 from bnash.tables import markdown_table
 
 RESULTS = Path(__file__).resolve().parent / "results" / "sweeps"
@@ -33,13 +30,6 @@ def per_seed_means(run_id: str) -> dict[int, float]:
     prefix, suffix = "eval/seed", "/sparse_return"
     return {int(k[len(prefix):-len(suffix)]): float(v) for k, v in metrics.items()
             if k.startswith(prefix) and k.endswith(suffix)}
-
-
-def paired(mine: dict[int, float], base: dict[int, float]) -> dict[str, Any]:
-    seeds = sorted(set(mine) & set(base))
-    diff = np.array([mine[s] - base[s] for s in seeds])
-    p = float(stats.ttest_1samp(diff, 0.0, alternative="greater").pvalue) if diff.std() > 0 else float(diff.mean() <= 0)
-    return {"seeds": seeds, "diff": float(diff.mean()), "stderr": float(stats.sem(diff)), "p_greater": p}
 
 
 def main() -> None:
@@ -61,7 +51,7 @@ def main() -> None:
     tracking.configure(args.tracking_root)
     out = []
     for mine, base in wanted:
-        result = paired(per_seed_means(cells[mine]["run_id"]), per_seed_means(cells[base]["run_id"]))
+        result = paired_seed_difference(per_seed_means(cells[mine]["run_id"]), per_seed_means(cells[base]["run_id"]))
         out.append({"cell": mine, "reference": base, "partner": args.partner, **result})
         print(f"{mine} minus {base} with {args.partner}: {result['diff']:+.1f} ± {result['stderr']:.1f}"
               f" (one-sided p = {result['p_greater']:.3g}, seeds {result['seeds']})")

@@ -6,7 +6,7 @@ condition and agent) to p-values and relative gains. No MLflow, Ray or Hydra her
 
 from __future__ import annotations
 
-from collections.abc import Collection
+from collections.abc import Collection, Mapping
 from typing import Any
 
 import numpy as np
@@ -67,3 +67,20 @@ def relative_gains(results: dict[str, Any], bayes_nash: Collection[str]) -> dict
                 if agent in bayes_nash:
                     gains[f"{experiment}/{condition}/{agent}"] = 100 * (v["mean"] / max(others) - 1)
     return gains
+
+
+def paired_seed_difference(mine: Mapping[int, float], base: Mapping[int, float]) -> dict[str, Any]:
+    """``mine`` minus ``base`` seed by seed, over the seeds both have (in ``mine``'s order): the mean
+    difference, its standard error, and the one-sided paired t-test's p that ``mine`` is higher (with
+    no spread the sign decides)."""
+    from scipy import stats
+
+    seeds = [s for s in mine if s in base]
+    diff = np.array([mine[s] - base[s] for s in seeds])
+    stderr = float(stats.sem(diff)) if len(diff) > 1 else float("nan")
+    if len(diff) > 1 and diff.std() > 0:
+        p = float(stats.ttest_1samp(diff, 0.0, alternative="greater").pvalue)
+    else:
+        p = float(diff.mean() <= 0)
+    return {"seeds": seeds, "diff": float(diff.mean()), "stderr": stderr, "p_greater": p}
+
