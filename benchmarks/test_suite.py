@@ -21,13 +21,11 @@ import sys
 import time
 from pathlib import Path
 
+from bnash.runtime.provenance import git_commit
+
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
 SUMMARY = re.compile(r"^=*\s*(?P<summary>(?:\d+ \w+(?:, )?)+) in (?P<seconds>[\d.]+)s")
-
-
-def git(*args: str) -> str:
-    return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, check=False).stdout.strip()
 
 
 def main() -> None:
@@ -35,7 +33,8 @@ def main() -> None:
     parser.add_argument("--durations", type=int, default=30, help="how many of the slowest tests to list")
     parser.add_argument("pytest_args", nargs="*", help="more pytest arguments (e.g. a path, for a partial run)")
     args = parser.parse_args()
-    commit = git("rev-parse", "--short", "HEAD") + ("-dirty" if git("status", "--porcelain", "--untracked-files=no") else "")
+    sha, dirty, _ = git_commit().partition("-dirty")
+    commit = sha[:7] + dirty  # the short form, "-dirty" kept
     load_before = os.getloadavg()
     start = time.monotonic()
     proc = subprocess.run([sys.executable, "-m", "pytest", "-q", f"--durations={args.durations}", *args.pytest_args],
